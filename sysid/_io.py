@@ -1,0 +1,131 @@
+"""Atomic file output and plain (non-pickle) model storage helpers."""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import platform
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; rename it onto ``path`` only if the block succeeds.
+
+    An interrupted run therefore never leaves a half-written file at ``path``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def write_text(path: str | os.PathLike, text: str) -> None:
+    """Write text atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Write JSON atomically (NaN/inf written as null)."""
+    text = json.dumps(_clean_nan(obj), indent=2, default=_json_default, allow_nan=False)
+    write_text(path, text + "\n")
+
+
+def _clean_nan(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {k: _clean_nan(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_clean_nan(v) for v in o]
+    if isinstance(o, float | np.floating) and not np.isfinite(o):
+        return None
+    if isinstance(o, np.ndarray):
+        return _clean_nan(o.tolist())
+    return o
+
+
+def read_json(path: str | os.PathLike) -> Any:
+    """Read a JSON file."""
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def write_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
+    """Write arrays to ``.npz`` atomically; read back with ``np.load(..., allow_pickle=False)``."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **{k: np.asarray(v) for k, v in arrays.items()})
+
+
+def read_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read an ``.npz`` file without allowing pickled objects."""
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 hex digest of a file."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def array_sha256(*arrays: np.ndarray) -> str:
+    """SHA-256 of the bytes of one or more arrays (float64, C order)."""
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(np.asarray(a, dtype=np.float64)).tobytes())
+    return h.hexdigest()
+
+
+def environment_info() -> dict[str, str]:
+    """Versions of Python and the numerical stack, for model cards."""
+    info = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for name in ("numpy", "scipy", "torch", "sklearn", "pandas", "optuna", "numba"):
+        try:
+            mod = __import__(name)
+            info[name] = getattr(mod, "__version__", "?")
+        except Exception:  # pragma: no cover - optional
+            info[name] = "not installed"
+    from sysid import __version__
+
+    info["sysid"] = __version__
+    return info
+
+
+def command_line() -> str:
+    """The command line of this process, for reproduction notes."""
+    args = sys.argv[:]
+    if args and args[0].endswith("__main__.py"):
+        mod = Path(args[0]).parent.name
+        args[0] = f"python -m sysid.{mod}" if mod != "sysid" else "python -m sysid"
+    return " ".join(args)
