@@ -1,0 +1,5 @@
+import sys
+
+from sysid.fit import main
+
+sys.exit(main())

@@ -1,0 +1,67 @@
+"""``python -m sysid.predict --model DIR --data PATH --out FILE.csv [--mode free-run|one-step]``.
+
+Runs a fitted model (any ``card.json`` model type) on new data and writes the input columns plus the
+prediction as ``<output>_pred``. The model type's module provides ``predict_frame(model_dir, frame, mode)``
+returning ``(output_name, values)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+
+from sysid._errors import DataError, SysidError
+
+#: card model_type -> module that implements predict_frame
+PREDICTORS = {
+    "bouc-wen-classic": "sysid.fitting.estimator",
+    "bouc-wen-spencer": "sysid.fitting.estimator",
+    "narx": "sysid.models.narx",
+    "inverse": "sysid.models.narx",
+    "reference": "sysid.models.narx",
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    ap = argparse.ArgumentParser(prog="python -m sysid.predict", description=__doc__.splitlines()[0])
+    ap.add_argument("--model", required=True, help="model folder holding card.json")
+    ap.add_argument("--data", required=True, help="CSV or Parquet input")
+    ap.add_argument("--out", required=True, help="output CSV")
+    ap.add_argument("--mode", default=None, choices=["free-run", "one-step"], help="NARX prediction mode")
+    ap.add_argument("--columns", default=None, help="map record fields to file columns, e.g. x=disp,f=force")
+    ap.add_argument("--units", default=None, help="units of the file's columns, e.g. x=mm,v=mm/s")
+    a = ap.parse_args(argv)
+    try:
+        from sysid._io import atomic_path, read_json
+        from sysid.data import read_table
+        from sysid.fit import parse_mapping
+
+        card_path = Path(a.model) / "card.json"
+        if not card_path.exists():
+            raise DataError(f"{a.model}: no card.json; point --model at a folder written by `python -m sysid.fit`")
+        card = read_json(card_path)
+        mtype = card.get("model_type")
+        if mtype not in PREDICTORS:
+            raise DataError(f"{card_path}: unknown model_type '{mtype}'; known: {', '.join(PREDICTORS)}")
+        frame, _, _ = read_table(a.data)
+        mod = importlib.import_module(PREDICTORS[mtype])
+        name, values = mod.predict_frame(
+            Path(a.model), frame, mode=a.mode, source=a.data,
+            columns=parse_mapping(a.columns, "columns"), units=parse_mapping(a.units, "units"),
+        )
+        out = frame.copy()
+        out[f"{name}_pred"] = values
+        with atomic_path(a.out) as tmp:
+            out.to_csv(tmp, index=False, float_format="%.9g")
+        print(f"wrote {a.out}: {len(out)} rows, column {name}_pred")
+    except SysidError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
