@@ -1,0 +1,89 @@
+"""The reference damper: ideal friction with negative stiffness (F+NS), and its training motion.
+
+Ideal law for damper motion of amplitude ``Ahat`` (paper section 3.2, REFERENCE.md section 3)::
+
+    f_ref = (g / 2) (Ahat sgn(xdot) - x)        peak force f_m = g Ahat,   f_ref xdot >= 0
+
+The force is the force the damper exerts *against* the motion (positive with ``xdot``), the sign
+convention of the damper models. Its equivalent linear transfer function is ``H = -1/2 + 2i/pi``
+(``|H| = 0.8095``, phase 128.15 deg). The reference network learns the gain-normalised force
+``f_ref / g = (Ahat sgn(xdot) - x) / 2`` [m], so one network serves every calibrated gain ``g``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["H_FNS", "fns_force", "fns_normalised", "harmonic_motion", "modulated_motion", "peak_amplitude"]
+
+H_FNS = complex(-0.5, 2.0 / np.pi)
+
+
+def fns_normalised(x, xdot, amplitude) -> np.ndarray:
+    """Gain-normalised F+NS force ``(Ahat sgn(xdot) - x) / 2`` [m].
+
+    Parameters
+    ----------
+    x, xdot : array_like
+        Damper displacement [m] and velocity [m/s].
+    amplitude : array_like or float
+        Amplitude estimate ``Ahat`` [m].
+    """
+    x = np.asarray(x, dtype=float)
+    return 0.5 * (np.asarray(amplitude, dtype=float) * np.sign(xdot) - x)
+
+
+def fns_force(x, xdot, amplitude, g: float) -> np.ndarray:
+    """F+NS damper force [N] for gain ``g`` [N/m]; see :func:`fns_normalised`."""
+    return g * fns_normalised(x, xdot, amplitude)
+
+
+def peak_amplitude(x, floor: float = 0.0) -> np.ndarray:
+    """Causal amplitude estimate: the last local peak of ``|x|`` (held until the next one) [m].
+
+    Before the first peak the running maximum of ``|x|`` is used; ``floor`` is a lower bound.
+    """
+    ax = np.abs(np.asarray(x, dtype=float))
+    out = np.empty_like(ax)
+    cur = floor
+    run = 0.0
+    seen = False
+    for k in range(ax.size):
+        run = max(run, ax[k])
+        if k >= 2 and ax[k - 1] >= ax[k - 2] and ax[k - 1] > ax[k]:
+            cur = max(ax[k - 1], floor)
+            seen = True
+        out[k] = cur if seen else max(run, floor)
+    return out
+
+
+def harmonic_motion(amplitude: float, frequency: float, fs: float = 1000.0, cycles: float = 3.0,
+                    phase: float = 0.0) -> dict[str, np.ndarray]:
+    """Harmonic damper motion with its ideal normalised F+NS force.
+
+    Returns a dict with ``t`` [s], ``x`` [m], ``v`` [m/s], ``f`` (= f_ref / g [m]) and ``A`` [m].
+    """
+    n = int(round(cycles / frequency * fs))
+    t = np.arange(n) / fs
+    w = 2 * np.pi * frequency
+    x = amplitude * np.sin(w * t + phase)
+    v = amplitude * w * np.cos(w * t + phase)
+    return {"t": t, "x": x, "v": v, "f": fns_normalised(x, v, amplitude), "A": np.full(n, amplitude)}
+
+
+def modulated_motion(amplitude: float, frequency: float, mod_frequency: float, depth: float = 0.5,
+                     fs: float = 1000.0, duration: float = 20.0, seed: int = 0) -> dict[str, np.ndarray]:
+    """Amplitude-modulated motion ``x = A (1 + d sin(W t)) sin(w t)`` (independent verification data).
+
+    The target uses the instantaneous envelope as ``Ahat``.
+    """
+    rng = np.random.default_rng(seed)
+    n = int(round(duration * fs))
+    t = np.arange(n) / fs
+    w, W = 2 * np.pi * frequency, 2 * np.pi * mod_frequency
+    ph = rng.uniform(0, 2 * np.pi)
+    env = amplitude * (1 + depth * np.sin(W * t + ph))
+    denv = amplitude * depth * W * np.cos(W * t + ph)
+    x = env * np.sin(w * t)
+    v = denv * np.sin(w * t) + env * w * np.cos(w * t)
+    return {"t": t, "x": x, "v": v, "f": fns_normalised(x, v, env), "A": env}
