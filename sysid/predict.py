@@ -18,9 +18,9 @@ from sysid._errors import DataError, SysidError
 PREDICTORS = {
     "bouc-wen-classic": "sysid.fitting.estimator",
     "bouc-wen-spencer": "sysid.fitting.estimator",
-    "narx": "sysid.models.narx",
-    "inverse": "sysid.models.narx",
-    "reference": "sysid.models.narx",
+    "narx": "sysid.networks.training",
+    "inverse": "sysid.networks.training",
+    "reference": "sysid.networks.training",
 }
 
 

@@ -1,0 +1,95 @@
+"""Search spaces and objectives of the network searches (inverse, reference, generic NARX).
+
+Every objective scores a trial on data the trainer never saw (the search-validation split); the final
+card's test figures come from a third split that the search never saw either.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import optuna
+
+from sysid.metrics import regression_metrics
+from sysid.search.study import suggest
+
+__all__ = ["SPACES", "hidden_from", "lm_from", "make_objective"]
+
+_NET = {
+    "n_layers": {"type": "int", "low": 1, "high": 2},
+    "width1": {"type": "int", "low": 4, "high": 20},
+    "width2": {"type": "int", "low": 4, "high": 16, "when_ge": {"n_layers": 2}},
+    "activation": {"type": "categorical", "choices": ["tanh", "sigmoid"]},
+    "regularization": {"type": "categorical", "choices": ["none", "l2", "bayes"]},
+    "l2": {"type": "float", "low": 1e-6, "high": 1e-2, "log": True, "when": {"regularization": "l2"}},
+    "mu": {"type": "float", "low": 1e-4, "high": 1e-1, "log": True},
+    "normalize": {"type": "categorical", "choices": ["minmax", "standard"]},
+}
+
+SPACES: dict[str, dict[str, Any]] = {
+    "inverse": {"lags": {"type": "int", "low": 1, "high": 6},
+                "lag_step": {"type": "categorical", "choices": [1, 2, 5]}, **_NET},
+    "reference": {"lags": {"type": "int", "low": 3, "high": 8},
+                  "lag_step": {"type": "categorical", "choices": [1, 5, 10, 20, 30]}, **_NET},
+    "narx": {"max_lag": {"type": "int", "low": 1, "high": 6},
+             "lag_step": {"type": "categorical", "choices": [1, 2, 4]}, **_NET},
+}
+
+
+def hidden_from(p: dict[str, Any]) -> tuple[int, ...]:
+    """Hidden widths from trial parameters."""
+    return (p["width1"],) if p["n_layers"] == 1 else (p["width1"], p["width2"])
+
+
+def lm_from(p: dict[str, Any]) -> dict[str, Any]:
+    """LM / network options from trial parameters."""
+    reg = None if p["regularization"] == "none" else p["regularization"]
+    return {"activation": p["activation"], "regularization": reg, "l2": p.get("l2", 0.0), "mu": p["mu"],
+            "normalize": p["normalize"]}
+
+
+class _Pruning:
+    """LM epoch callback reporting the early-stopping loss to optuna; stops the trainer when pruned."""
+
+    def __init__(self, trial: optuna.Trial) -> None:
+        self.trial = trial
+        self.pruned = False
+
+    def __call__(self, s: Any) -> bool | None:
+        if s.epoch == 0:
+            return None
+        v = s.val_loss if np.isfinite(s.val_loss) else s.loss
+        if not np.isfinite(v):
+            raise FloatingPointError(f"training diverged at epoch {s.epoch} (loss {v})")
+        self.trial.report(float(v), s.epoch)
+        if self.trial.should_prune():
+            self.pruned = True
+            return True
+        return None
+
+
+def make_objective(kind: str, fit: Callable[..., Any], score: Callable[[Any], float], *, epochs: int,
+                   seed: int) -> Callable[[optuna.Trial], float]:
+    """Objective: draw parameters, train with ``fit(params, callback=..., epochs=..., seed=...)``, then
+    return ``score(model)`` (lower is better).
+    """
+    space = SPACES[kind]
+
+    def objective(trial: optuna.Trial) -> float:
+        p = suggest(trial, space)
+        cb = _Pruning(trial)
+        model = fit(p, callback=cb, epochs=epochs, seed=seed)
+        if cb.pruned:
+            raise optuna.TrialPruned(f"pruned at epoch {trial.last_step}")
+        value = float(score(model))
+        trial.set_user_attr("stop_reason", model.result_.stop_reason)
+        return value
+
+    return objective
+
+
+def nrmse_of(preds: Sequence[np.ndarray], ys: Sequence[np.ndarray]) -> float:
+    """Aggregate NRMSE of predictions over records."""
+    return regression_metrics(list(ys), list(preds))["nrmse"]
