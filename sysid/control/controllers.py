@@ -1,0 +1,543 @@
+"""Damper controllers for the closed loop: one interface, consumed by the numba kernel as a parameter row.
+
+Every controller combines a **desired-force law** with a **realisation** of that force:
+
+=====================  ==========================  ===========================================================
+controller             law (desired force f_des)   realisation
+=====================  ==========================  ===========================================================
+NoDamper               -                           no force (the bare frame)
+PassiveViscous         f = c xdot                  ideal force, continuous (a passive viscous device)
+ConstantCurrent        -                           MR damper at constant current (passive-off 0 A, passive-on)
+ViscousNNInverse       f = c xdot                  MR damper, current from an inverse network (``mr_viscous``)
+NNMRC                  f = g NN_ref(x, xdot lags)  MR damper, current from an inverse network (``nn_mrc``)
+IdealFNS               F+NS                        ideal force, zero-order hold at the controller rate
+ExactInverseFNS        F+NS                        MR damper, exact Bouc-Wen inverse (``exact_inverse_fns``)
+ExactInverseViscous    f = c xdot                  MR damper, exact inverse (diagnostic)
+FNSNNInverse           F+NS                        MR damper, inverse network (diagnostic: inverse-net error)
+ClippedOptimal         f_c = -K s (LQR)            MR damper, on/off i = i_max H((f_c - f) f)  (Dyke 1996)
+=====================  ==========================  ===========================================================
+
+Sign convention (as in :mod:`sysid.control.structure`): ``f`` is the damper force in the damper's own
+convention, positive with the damper extension rate (``f xdot > 0`` dissipates); it acts on the frame as
+``-w f``. The damper motion is ``x = w^T x_floors`` (floor 1 for the reference frame).
+
+Friction + negative stiffness (F+NS; REFERENCE.md section 3)::
+
+    f_des = (g/2) (Ahat sgn(xdot) - x)
+
+with the amplitude estimate ``Ahat`` either ``"energy"`` (default): ``sqrt(x^2 + (xdot/omega)^2)`` with
+``omega`` the first natural frequency by default; or ``"peak"``: the larger of the peaks of ``|x|`` over the
+previous and the current half-cycle (half-cycles split at the zero crossings of ``x``), i.e. the last local
+peak of ``|x|``, raised to ``|x|`` while the motion grows beyond it. Both give ``|x| <= Ahat``, hence
+``f_des xdot >= 0`` always. The ideal law sticks at each reversal (the friction force is set-valued there);
+sampled at 1 kHz this shows as chatter of ``sgn(xdot)``, which makes the peak estimate, and with it the
+ideal response, irregular; the energy estimate is immune, and with the formula gain reproduces
+REFERENCE.md's 14 mm (ideal) and 19 mm (exact inverse).
+
+Inverse realisations (REFERENCE.md section 2). When ``f_des`` opposes the velocity (``f_des xdot < 0``: not
+dissipative, the damper cannot push) the current is zero. Otherwise
+
+* the **inverse network** (:class:`~sysid.control.policy.MLPPolicy`, paper eq. 6: inputs
+  ``|xdot(k..k-3)|, |f_des(k..k-3)|``) gives the current, clipped to ``[0, i_max]``;
+* the **exact inverse** solves ``alpha(u) z + c0(u) xdot = f_des`` for the effective current ``u`` in
+  ``[0, i_max]`` with the damper's true ``z`` state (the smallest root of the cubic, else the ``u`` of least
+  force error) and commands ``i = u`` (``lag_compensation=False``, default) or, with
+  ``lag_compensation=True``, the ``i`` that brings the first-order current filter to ``u`` within one
+  sample, ``i = (u - u_now e^{-eta dt}) / (1 - e^{-eta dt})``, clipped to ``[0, i_max]``.
+
+Clipped-optimal control (Dyke, Spencer, Sain & Carlson 1996): ``f_c = -K s`` from an LQR design on the
+frame (:meth:`ClippedOptimal.lqr`), with full-state feedback of the relative floor displacements and
+velocities (an idealised measurement: no Kalman filter, no noise; it bounds what LQG clipping could do),
+and ``i = i_max`` when ``(f_c - f) f > 0`` (the damper force ``f`` is measured), else ``0``.
+
+All controllers sample at the closed loop's controller interval (1 kHz by default) and hold their command
+(zero-order hold); only :class:`PassiveViscous` acts continuously, as the passive device it models.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar, Literal
+
+import numpy as np
+import scipy.linalg as sla
+
+from sysid._errors import DataError
+from sysid.control.policy import MLPPolicy
+from sysid.control.structure import ShearFrame
+
+__all__ = [
+    "AmplitudeMode",
+    "ClippedOptimal",
+    "ConstantCurrent",
+    "Controller",
+    "ExactInverseFNS",
+    "ExactInverseViscous",
+    "FNSNNInverse",
+    "IdealFNS",
+    "NNMRC",
+    "NoDamper",
+    "PassiveViscous",
+    "ViscousNNInverse",
+]
+
+# ------------------------------------------------------------------ kernel codes
+LAW_NONE, LAW_VISCOUS, LAW_FNS, LAW_REFNN, LAW_LQR = 0, 1, 2, 3, 4
+REAL_FORCE_CONT, REAL_FORCE_ZOH, REAL_MR_CONST, REAL_MR_NN, REAL_MR_EXACT, REAL_MR_CLIPPED = 0, 1, 2, 3, 4, 5
+# parameter row layout
+P_LAW, P_REAL, P_C, P_G, P_AMP, P_OMEGA, P_I, P_IMAX, P_LAGC = range(9)
+P_LEN = 9
+
+AmplitudeMode = Literal["peak", "energy"]
+_AMP = {"peak": 0, "energy": 1}
+I_MAX = 2.0  # [A], the device's rated range
+
+
+def _positive(name: str, v: float, unit: str) -> float:
+    v = float(v)
+    if not (math.isfinite(v) and v > 0):
+        raise DataError(f"{name} = {v!r} {unit}: must be finite and positive")
+    return v
+
+
+def _current(name: str, v: float) -> float:
+    v = float(v)
+    if not (math.isfinite(v) and v >= 0):
+        raise DataError(f"{name} = {v!r} A: a current must be finite and >= 0")
+    return v
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Controller:
+    """Base class: a desired-force law plus its realisation, as a kernel parameter row.
+
+    Subclasses set :attr:`law` and :attr:`realisation` and fill their parameters in :meth:`param_row`.
+    """
+
+    name: str = "controller"
+    law: ClassVar[int] = LAW_NONE
+    realisation: ClassVar[int] = REAL_MR_CONST
+
+    @property
+    def uses_damper(self) -> bool:
+        """Whether the MR damper (the Bouc-Wen model) produces the force."""
+        return self.realisation >= REAL_MR_CONST
+
+    @property
+    def inverse(self) -> MLPPolicy | None:
+        """Inverse damper network, if used."""
+        return None
+
+    @property
+    def reference(self) -> MLPPolicy | None:
+        """Reference (F+NS) network, if used."""
+        return None
+
+    def param_row(self, omega1: float) -> np.ndarray:
+        """Kernel parameter row (length ``P_LEN``); ``omega1`` [rad/s] is the frame's first frequency."""
+        p = np.zeros(P_LEN)
+        p[P_LAW] = self.law
+        p[P_REAL] = self.realisation
+        p[P_IMAX] = I_MAX
+        p[P_OMEGA] = omega1
+        self._fill(p)
+        return p
+
+    def _fill(self, p: np.ndarray) -> None:  # pragma: no cover - overridden
+        pass
+
+    def state_gain(self, n_floors: int) -> np.ndarray:
+        """State-feedback row ``K`` (length ``2n``) of ``f_c = -K s``; zeros unless LQR."""
+        return np.zeros(2 * n_floors)
+
+    def describe(self) -> str:
+        """One line for reports."""
+        return self.name
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class NoDamper(Controller):
+    """No damper force at all: the bare frame (for free-vibration checks and reference runs)."""
+
+    name: str = "no_damper"
+    law: ClassVar[int] = LAW_NONE
+    realisation: ClassVar[int] = REAL_FORCE_ZOH
+
+    def describe(self) -> str:
+        return "no damper"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class PassiveViscous(Controller):
+    """Ideal passive viscous damper ``f = c xdot``, acting continuously.
+
+    Parameters
+    ----------
+    c : float
+        Viscous coefficient [N s/m].
+    """
+
+    c: float = 445.0
+    name: str = "passive_viscous"
+    law: ClassVar[int] = LAW_VISCOUS
+    realisation: ClassVar[int] = REAL_FORCE_CONT
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "c", _positive("c", self.c, "N s/m"))
+
+    def _fill(self, p):
+        p[P_C] = self.c
+
+    def describe(self) -> str:
+        return f"ideal viscous f = c xdot, c = {self.c:.1f} N s/m"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ConstantCurrent(Controller):
+    """MR damper at a constant commanded current (passive-off at 0 A, passive-on otherwise).
+
+    Parameters
+    ----------
+    current : float
+        Commanded current [A].
+    """
+
+    current: float = 0.0
+    name: str = "passive_off"
+    law: ClassVar[int] = LAW_NONE
+    realisation: ClassVar[int] = REAL_MR_CONST
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "current", _current("current", self.current))
+
+    def _fill(self, p):
+        p[P_I] = self.current
+
+    def describe(self) -> str:
+        return f"MR damper at constant {self.current:.3g} A"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class _InverseNN(Controller):
+    inverse_policy: MLPPolicy | None = None
+    i_max: float = I_MAX
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.inverse_policy, MLPPolicy):
+            raise DataError(
+                f"{self.name}: inverse_policy must be an MLPPolicy (got {type(self.inverse_policy).__name__}); "
+                f"load one with sysid.control.load_policy(folder) or policy_from_narx(model)"
+            )
+        object.__setattr__(self, "i_max", _positive("i_max", self.i_max, "A"))
+
+    @property
+    def inverse(self) -> MLPPolicy:
+        return self.inverse_policy
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ViscousNNInverse(_InverseNN):
+    """MR damper tracking the viscous force ``f_des = c xdot`` through an inverse network (``mr_viscous``).
+
+    Parameters
+    ----------
+    c : float
+        Viscous coefficient of the desired force [N s/m].
+    inverse_policy : MLPPolicy
+        Inverse damper model ``(|xdot|, |f_des|) lags -> current [A]``.
+    i_max : float
+        Current limit [A].
+    """
+
+    c: float = 445.0
+    name: str = "mr_viscous"
+    law: ClassVar[int] = LAW_VISCOUS
+    realisation: ClassVar[int] = REAL_MR_NN
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "c", _positive("c", self.c, "N s/m"))
+
+    def _fill(self, p):
+        p[P_C] = self.c
+        p[P_IMAX] = self.i_max
+
+    def describe(self) -> str:
+        return f"MR + inverse NN tracking c xdot, c = {self.c:.1f} N s/m"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class FNSNNInverse(_InverseNN):
+    """MR damper tracking the ideal F+NS force through the inverse network (diagnostic).
+
+    Separates the inverse network's error from the reference network's: compare with :class:`NNMRC`
+    (same inverse, network reference) and :class:`ExactInverseFNS` (same law, exact inverse).
+    """
+
+    g: float = 4425.0
+    amplitude: AmplitudeMode = "energy"
+    omega: float | None = None
+    name: str = "fns_nn_inverse"
+    law: ClassVar[int] = LAW_FNS
+    realisation: ClassVar[int] = REAL_MR_NN
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
+        _check_amp(self.amplitude, self.omega)
+
+    def _fill(self, p):
+        p[P_G] = self.g
+        p[P_AMP] = _AMP[self.amplitude]
+        if self.omega is not None:
+            p[P_OMEGA] = self.omega
+        p[P_IMAX] = self.i_max
+
+    def describe(self) -> str:
+        return f"MR + inverse NN tracking the ideal F+NS law, g = {self.g:.0f} N/m, Ahat: {self.amplitude}"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class NNMRC(_InverseNN):
+    """Neural-network model reference control (the paper's NN-MRC).
+
+    ``f_des = g * NN_ref(x(k..), xdot(k..))`` (the reference network outputs the gain-normalised force
+    ``f_ref / g`` [m]), then the inverse network gives the current.
+
+    Parameters
+    ----------
+    g : float
+        F+NS gain [N/m].
+    reference_policy : MLPPolicy
+        Reference network ``(x, xdot) lags -> f_ref / g`` [m].
+    inverse_policy : MLPPolicy
+        Inverse damper network.
+    i_max : float
+        Current limit [A].
+    """
+
+    g: float = 4425.0
+    reference_policy: MLPPolicy | None = None
+    name: str = "nn_mrc"
+    law: ClassVar[int] = LAW_REFNN
+    realisation: ClassVar[int] = REAL_MR_NN
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not isinstance(self.reference_policy, MLPPolicy):
+            raise DataError(
+                f"{self.name}: reference_policy must be an MLPPolicy (got "
+                f"{type(self.reference_policy).__name__}); load one with sysid.control.load_policy(folder)"
+            )
+        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
+
+    @property
+    def reference(self) -> MLPPolicy:
+        return self.reference_policy
+
+    def _fill(self, p):
+        p[P_G] = self.g
+        p[P_IMAX] = self.i_max
+
+    def describe(self) -> str:
+        return f"NN-MRC: g = {self.g:.0f} N/m x reference NN -> inverse NN -> MR damper"
+
+
+def _check_amp(amplitude: str, omega: float | None) -> None:
+    if amplitude not in _AMP:
+        raise DataError(f"amplitude = {amplitude!r}: use 'peak' (last local peak of |x|) or 'energy'")
+    if omega is not None:
+        _positive("omega", omega, "rad/s")
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class IdealFNS(Controller):
+    """Ideal friction + negative stiffness force, held at the controller rate.
+
+    Parameters
+    ----------
+    g : float
+        Gain ``f_m / Ahat`` [N/m].
+    amplitude : {"peak", "energy"}
+        Amplitude estimate (module docstring).
+    omega : float, optional
+        Frequency of the ``"energy"`` estimate [rad/s]; default the frame's first frequency.
+    """
+
+    g: float = 4425.0
+    amplitude: AmplitudeMode = "energy"
+    omega: float | None = None
+    name: str = "ideal_fns"
+    law: ClassVar[int] = LAW_FNS
+    realisation: ClassVar[int] = REAL_FORCE_ZOH
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
+        _check_amp(self.amplitude, self.omega)
+
+    def _fill(self, p):
+        p[P_G] = self.g
+        p[P_AMP] = _AMP[self.amplitude]
+        if self.omega is not None:
+            p[P_OMEGA] = self.omega
+
+    def describe(self) -> str:
+        return f"ideal F+NS force, g = {self.g:.0f} N/m, Ahat: {self.amplitude}"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ExactInverseFNS(Controller):
+    """MR damper driven by the exact Bouc-Wen inverse, tracking the F+NS force.
+
+    Parameters
+    ----------
+    g : float
+        Gain [N/m].
+    amplitude : {"peak", "energy"}
+        Amplitude estimate.
+    omega : float, optional
+        Frequency of the ``"energy"`` estimate [rad/s].
+    i_max : float
+        Current limit [A].
+    lag_compensation : bool
+        Invert the current filter too (module docstring).
+    """
+
+    g: float = 4425.0
+    amplitude: AmplitudeMode = "energy"
+    omega: float | None = None
+    i_max: float = I_MAX
+    lag_compensation: bool = False
+    name: str = "exact_inverse_fns"
+    law: ClassVar[int] = LAW_FNS
+    realisation: ClassVar[int] = REAL_MR_EXACT
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
+        object.__setattr__(self, "i_max", _positive("i_max", self.i_max, "A"))
+        _check_amp(self.amplitude, self.omega)
+
+    def _fill(self, p):
+        p[P_G] = self.g
+        p[P_AMP] = _AMP[self.amplitude]
+        if self.omega is not None:
+            p[P_OMEGA] = self.omega
+        p[P_IMAX] = self.i_max
+        p[P_LAGC] = 1.0 if self.lag_compensation else 0.0
+
+    def describe(self) -> str:
+        lc = ", lag-compensated" if self.lag_compensation else ""
+        return f"MR + exact Bouc-Wen inverse tracking F+NS, g = {self.g:.0f} N/m, Ahat: {self.amplitude}{lc}"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ExactInverseViscous(Controller):
+    """MR damper driven by the exact inverse, tracking ``c xdot`` (diagnostic for ``mr_viscous``)."""
+
+    c: float = 445.0
+    i_max: float = I_MAX
+    lag_compensation: bool = False
+    name: str = "exact_inverse_viscous"
+    law: ClassVar[int] = LAW_VISCOUS
+    realisation: ClassVar[int] = REAL_MR_EXACT
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "c", _positive("c", self.c, "N s/m"))
+        object.__setattr__(self, "i_max", _positive("i_max", self.i_max, "A"))
+
+    def _fill(self, p):
+        p[P_C] = self.c
+        p[P_IMAX] = self.i_max
+        p[P_LAGC] = 1.0 if self.lag_compensation else 0.0
+
+    def describe(self) -> str:
+        lc = ", lag-compensated" if self.lag_compensation else ""
+        return f"MR + exact Bouc-Wen inverse tracking c xdot, c = {self.c:.1f} N s/m{lc}"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ClippedOptimal(Controller):
+    """Clipped-optimal MR control (Dyke et al. 1996): ``i = i_max H((f_c - f) f)``, ``f_c = -K s``.
+
+    Parameters
+    ----------
+    gain : array_like, shape (2n,)
+        State-feedback row ``K`` [N/m, N s/m] on ``s = [x, xdot]`` (relative floor motion).
+    i_max : float
+        The "on" current [A].
+    r : float, optional
+        Control weight the gain was designed with (for reports).
+
+    Notes
+    -----
+    Build the gain with :meth:`lqr`.
+    """
+
+    gain: np.ndarray = field(default_factory=lambda: np.zeros(10))
+    i_max: float = I_MAX
+    r: float | None = None
+    name: str = "clipped_optimal"
+    law: ClassVar[int] = LAW_LQR
+    realisation: ClassVar[int] = REAL_MR_CLIPPED
+
+    def __post_init__(self) -> None:
+        g = np.asarray(self.gain, dtype=float).ravel()
+        if not np.all(np.isfinite(g)):
+            raise DataError("clipped-optimal gain contains NaN or inf; redesign it with ClippedOptimal.lqr")
+        object.__setattr__(self, "gain", g)
+        object.__setattr__(self, "i_max", _positive("i_max", self.i_max, "A"))
+
+    def _fill(self, p):
+        p[P_IMAX] = self.i_max
+
+    def state_gain(self, n_floors: int) -> np.ndarray:
+        if self.gain.size != 2 * n_floors:
+            raise DataError(
+                f"{self.name}: gain has {self.gain.size} entries but the frame has {n_floors} floors "
+                f"(need {2 * n_floors}); design it for this frame with ClippedOptimal.lqr(frame, r)"
+            )
+        return self.gain
+
+    @classmethod
+    def lqr(cls, frame: ShearFrame, r: float, *, weight: Literal["energy", "top"] = "energy",
+            i_max: float = I_MAX, name: str = "clipped_optimal") -> ClippedOptimal:
+        """Design ``K`` by LQR on the frame with the damper force as input.
+
+        Minimises ``integral(s^T Q s + r f^2) dt`` for ``s' = A s + B_f f``.
+
+        Parameters
+        ----------
+        frame : ShearFrame
+        r : float
+            Control weight [J/N^2 per s, i.e. 1/(N^2) relative to Q's energy units].
+        weight : {"energy", "top"}
+            ``"energy"``: ``Q = blockdiag(K, M) / 2`` (the frame's mechanical energy, relative motion);
+            ``"top"``: ``Q`` weighs the top-floor displacement ``x_n^2`` times ``k_n`` plus ``1e-3`` of the
+            energy (to keep the design well posed).
+        i_max : float
+            "On" current [A].
+
+        Returns
+        -------
+        ClippedOptimal
+        """
+        r = _positive("r", r, "")
+        ss = frame.state_space()
+        n = frame.n
+        E = 0.5 * sla.block_diag(frame.K(), frame.M())
+        if weight == "energy":
+            Q = E
+        elif weight == "top":
+            Q = 1e-3 * E
+            Q[n - 1, n - 1] += float(frame.stiffnesses[-1])
+        else:
+            raise DataError(f"weight = {weight!r}: use 'energy' or 'top'")
+        B = ss.B_f[:, None]
+        P = sla.solve_continuous_are(ss.A, B, Q, np.array([[r]]))
+        K = (B.T @ P / r).ravel()
+        return cls(gain=K, i_max=i_max, r=r, name=name)
+
+    def describe(self) -> str:
+        rr = "" if self.r is None else f", r = {self.r:.3g}"
+        return f"clipped-optimal (LQR full state{rr}), i in {{0, {self.i_max:g}}} A"

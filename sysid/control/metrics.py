@@ -1,0 +1,127 @@
+"""Response measures of the closed loop (REFERENCE.md section 6, the paper's Table).
+
+Per-cycle-peak RMS
+    For each steady-state excitation cycle ``k`` (after a transient of at least 20 cycles)
+    ``p_k = max |y(t)|`` over the cycle and ``J = sqrt(mean_k p_k^2)``. A pure sinusoid of amplitude ``Y``
+    gives ``J = Y``. Applied to the relative displacements ``x1`` (the damper's floor) and ``x5`` (the top)
+    [m] and the absolute accelerations ``a1``, ``a5`` [m/s^2]; ``*_sqrt2rms`` is ``sqrt(2)`` times the plain
+    RMS over the window (equal to ``J`` for a sinusoid; lower when the response has spikes).
+Steadiness
+    ``*_spread = (max_k p_k - min_k p_k) / J`` over the measured cycles: near 0 in a steady state.
+Random excitation
+    RMS and peak of the same outputs over the record after a transient.
+Damper
+    Force and current statistics over the window: RMS / peak force, desired-force RMS, force-tracking error
+    (RMS of ``f - f_des``, absolute and relative to the RMS of ``f_des``), dissipated energy, stroke,
+    fraction of samples with the current saturated at ``i_max``, at zero, with ``f_des`` not dissipative,
+    with ``f_des`` below the damper's 0 A force at its present state ("below the floor"), and the RMS of
+    ``i - u`` (the current-filter lag).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sysid._errors import DataError
+
+__all__ = ["cycle_peak_rms", "cycle_peaks", "response_names", "rms", "summarize"]
+
+
+def cycle_peaks(t, y, period: float, t_start: float, n_cycles: int | None = None) -> np.ndarray:
+    """Per-cycle peaks ``max |y|`` over complete cycles ``[t_start + k T, t_start + (k+1) T)``.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times [s], uniformly spaced.
+    y : array_like, shape (N,)
+        Signal.
+    period : float
+        Cycle length ``T`` [s].
+    t_start : float
+        Start of the first measured cycle [s].
+    n_cycles : int, optional
+        Number of cycles; default all complete cycles in the record.
+
+    Returns
+    -------
+    ndarray, shape (n_cycles,)
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if t.shape != y.shape or t.ndim != 1:
+        raise DataError(f"t and y must be 1-D of equal length, got {t.shape} and {y.shape}")
+    if not period > 0:
+        raise DataError(f"period = {period}: the cycle length must be positive [s]")
+    dt = (t[-1] - t[0]) / max(t.size - 1, 1)
+    avail = int(math.floor((t[-1] + dt - t_start) / period + 1e-6))
+    if n_cycles is None:
+        n_cycles = avail
+    if n_cycles < 1 or n_cycles > avail:
+        raise DataError(
+            f"{n_cycles} cycles of {period:.4g} s from t = {t_start:.4g} s do not fit in the record "
+            f"(ends at {t[-1]:.4g} s, {avail} complete cycles)"
+        )
+    sel = (t >= t_start - 1e-9) & (t < t_start + n_cycles * period - 1e-9)
+    cyc = np.floor((t[sel] - t_start + 1e-9) / period).astype(int)
+    out = np.zeros(n_cycles)
+    np.maximum.at(out, cyc, np.abs(y[sel]))
+    return out
+
+
+def cycle_peak_rms(t, y, period: float, t_start: float, n_cycles: int | None = None) -> float:
+    """``J = sqrt(mean_k p_k^2)`` of the per-cycle peaks (see :func:`cycle_peaks`)."""
+    p = cycle_peaks(t, y, period, t_start, n_cycles)
+    return float(np.sqrt(np.mean(p**2)))
+
+
+def rms(y) -> float:
+    """Root mean square of a signal."""
+    y = np.asarray(y, dtype=float)
+    return float(np.sqrt(np.mean(y**2)))
+
+
+def response_names(n_floors: int) -> list[str]:
+    """Output names in kernel order: ``x1..xn`` then ``a1..an``."""
+    return [f"x{j + 1}" for j in range(n_floors)] + [f"a{j + 1}" for j in range(n_floors)]
+
+
+def summarize(result, floors: tuple[int, ...] | None = None) -> dict:
+    """Metrics dict of a :class:`~sysid.control.simulate.ScenarioResult`.
+
+    Parameters
+    ----------
+    result : ScenarioResult
+    floors : tuple of int, optional
+        1-based floors to report (default the damper's floor 1 and the top floor).
+
+    Returns
+    -------
+    dict
+        For harmonic scenarios ``x1, x5, a1, a5`` (per-cycle-peak RMS ``J``), ``x1_sqrt2rms``, ...,
+        ``x1_spread``, ...; for random ones ``x1_rms``, ``x1_max``, ...; always ``damper`` statistics,
+        ``n_cycles`` and the controller's ``description``.
+    """
+    n = result.n_floors
+    floors = (1, n) if floors is None else floors
+    names = response_names(n)
+    idx = [f - 1 for f in floors] + [n + f - 1 for f in floors]
+    out: dict = {}
+    has_cycles = result.peaks.shape[1] > 0
+    for j in idx:
+        nm = names[j]
+        if has_cycles:
+            p = result.peaks[j]
+            J = float(np.sqrt(np.mean(p**2)))
+            out[nm] = J
+            out[f"{nm}_sqrt2rms"] = float(math.sqrt(2.0) * result.rms[j])
+            out[f"{nm}_spread"] = float((p.max() - p.min()) / J) if J > 0 else 0.0
+        else:
+            out[f"{nm}_rms"] = float(result.rms[j])
+            out[f"{nm}_max"] = float(result.maxabs[j])
+    out["n_cycles"] = int(result.peaks.shape[1])
+    out["damper"] = dict(result.stats)
+    out["description"] = result.scenario.controller.describe()
+    return out

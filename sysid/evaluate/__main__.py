@@ -1,0 +1,5 @@
+import sys
+
+from sysid.evaluate._cli import main
+
+sys.exit(main())

@@ -1,0 +1,335 @@
+"""Tables and figures of the closed-loop evaluation (generated; never edit the outputs by hand)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from sysid._io import write_json, write_text
+from sysid.report import fmt, md_table, save_figure
+
+LABELS = {
+    "passive_viscous": "Passive viscous (ideal)",
+    "passive_off": "Passive-off (MR, 0 A)",
+    "passive_on": "Passive-on (MR, tuned current)",
+    "mr_viscous": "Viscous with MR (inverse NN)",
+    "nn_mrc": "NN-MRC",
+    "ideal_fns": "Ideal F+NS force",
+    "exact_inverse_fns": "MR + exact inverse, F+NS",
+    "clipped_optimal": "Clipped-optimal (LQR)",
+    "exact_inverse_viscous": "MR + exact inverse, viscous (diagnostic)",
+    "fns_nn_inverse": "MR + inverse NN, ideal F+NS law (diagnostic)",
+}
+
+
+def _mm(v):
+    return None if v is None else 1e3 * v
+
+
+def paper_table(res: dict) -> str:
+    """The paper's Table with our numbers beside it."""
+    H = res["harmonic"]
+    paper = res["paper"]
+    rows = []
+    units = {"x1": "m", "x5": "m", "a1": "m/s^2", "a5": "m/s^2"}
+    for k in ("x1", "x5", "a1", "a5"):
+        row = [f"RMS({k}^max) [{units[k]}]"]
+        for c in ("passive_viscous", "mr_viscous", "nn_mrc"):
+            row += [paper[c][k], H[c][k]]
+        rows.append(row)
+    head = ["measure", "passive viscous: paper", "ours", "viscous with MR: paper", "ours", "NN-MRC: paper", "ours"]
+    return md_table(head, rows, digits=3)
+
+
+def all_table(res: dict) -> str:
+    """Every controller: harmonic case, sweep peak, random RMS, damper statistics."""
+    H, S, R = res["harmonic"], res["sweep"], res["random"]
+    rows = []
+    for c in H:
+        h, s, r = H[c], S[c], R[c]
+        d = h["damper"]
+        rows.append([
+            c, h["variant"], _mm(h["x1"]), _mm(h["x5"]), h["a1"], h["a5"], _mm(s["x5_peak"]), s["x5_peak_ratio"],
+            _mm(r["x5_rms"]), r["a5_rms"], d["force_max"], d.get("current_mean"),
+            None if "frac_saturated" not in d else 100 * d["frac_saturated"],
+            None if d.get("tracking_error_rel") is None else 100 * d["tracking_error_rel"],
+            h["x5_spread"],
+        ])
+    head = ["controller", "variant", "x1 [mm]", "x5 [mm]", "a1 [m/s2]", "a5 [m/s2]", "sweep x5 peak [mm]",
+            "at f/f1", "random x5 RMS [mm]", "random a5 RMS [m/s2]", "F max [N]", "i mean [A]", "i at max [%]",
+            "tracking err [%]", "x5 spread"]
+    return md_table(head, rows, digits=3)
+
+
+def variants_table(res: dict) -> str:
+    """Every variant's harmonic x5 and sweep peak."""
+    rows = []
+    for group in ("harmonic",):
+        for c, e in res[group].items():
+            for vk, v in e["variants"].items():
+                sp = res["sweep"][c]["variants"][vk]
+                rows.append([c, vk, "yes" if vk == e["variant"] else "", _mm(v["x5"]), _mm(sp["x5_peak"]),
+                             sp["x5_peak_ratio"], sp["max_spread"], v.get("description", "")])
+    for c, e in res["diagnostics"].items():
+        if "harmonic" not in e:
+            continue
+        for vk, v in e["harmonic"]["variants"].items():
+            sp = e["sweep"]["variants"][vk]
+            rows.append([c, vk, "diag", _mm(v["x5"]), _mm(sp["x5_peak"]), sp["x5_peak_ratio"], sp["max_spread"],
+                         v.get("description", "")])
+    head = ["controller", "variant", "headline", "harmonic x5 [mm]", "sweep x5 peak [mm]", "at f/f1",
+            "max x5 spread", "description"]
+    return md_table(head, rows, digits=3)
+
+
+def acceptance_table(res: dict) -> str:
+    """Pass/fail of the acceptance criteria."""
+    rows = [[c["name"], _mm(c["value"]), _mm(c["threshold"]), c["ratio"], "PASS" if c["pass"] else "FAIL"]
+            for c in res["acceptance"]["criteria"]]
+    return md_table(["criterion", "value [mm]", "threshold [mm]", "ratio", "result"], rows, digits=3)
+
+
+def reference_table(res: dict) -> str:
+    """REFERENCE.md section 6 sanity checks."""
+    rows = []
+    for k, v in res["reference_checks"].items():
+        if k == "note":
+            continue
+        rows.append([k, _mm(v["x5"]), _mm(v["reference"]), 100 * v["rel_diff"], "ok" if v["pass"] else "OFF"])
+    return md_table(["case", "x5 ours [mm]", "x5 REFERENCE [mm]", "difference [%]", "within 15%"], rows, digits=3)
+
+
+def tables_body(res: dict) -> str:
+    """Markdown of the paper-style, acceptance and all-controller tables."""
+    parts = ["## The paper's table beside ours (harmonic case)", "",
+              "RMS over the steady-state cycles of each cycle's peak (the paper's 'mm' in the x1 row is a typo "
+              "for m). Paper numbers are for its own, unpublished frame.", "", paper_table(res), "",
+              "## Acceptance (NN-MRC)", "", acceptance_table(res), ""]
+    if res["acceptance"]["why"]:
+        parts += ["Why the NN-MRC misses:", ""] + [f"- {w}" for w in res["acceptance"]["why"]] + [""]
+    else:
+        parts += ["Diagnosis (all criteria pass):", ""] + [f"- {w}" for w in res["acceptance"]["diagnosis"]] + [""]
+    parts += ["## All controllers", "", all_table(res), ""]
+    return "\n".join(parts)
+
+
+def write_tables(res: dict, out: Path) -> str:
+    """Write ``table.md``; returns its text."""
+    parts = ["# Closed-loop evaluation: tables", ""]
+    if res["meta"]["stand_in_networks"]:
+        parts += ["> **STAND-IN NETWORKS.** The inverse and reference networks are quick development stand-ins, "
+                  "not the project's LM-trained models; the NN rows say nothing about the method yet.", ""]
+    text = "\n".join(parts) + "\n" + tables_body(res)
+    write_text(out / "table.md", text)
+    return text
+
+
+# ---------------------------------------------------------------------- figures
+def _last_cycles(r, n_cycles: float):
+    R = r.response
+    T = r.scenario.period
+    t_end = R.time[-1]
+    return R.time >= t_end - n_cycles * T
+
+
+def fig_time_history(responses: dict, ctl: str, out: Path) -> str | None:
+    hl = responses["headline"]
+    key = f"{ctl}/{hl.get(ctl)}"
+    ref_key = f"passive_viscous/{hl.get('passive_viscous')}"
+    if key not in responses["harmonic"]:
+        return None
+    import matplotlib.pyplot as plt
+
+    r = responses["harmonic"][key]
+    R = r.response
+    P = responses["harmonic"][ref_key].response if ref_key in responses["harmonic"] else None
+    last = _last_cycles(r, 4)
+    fig, ax = plt.subplots(2, 2, figsize=(12, 5.5), sharey="row", gridspec_kw={"width_ratios": [2, 1]})
+    for row, (j, nm) in enumerate(((0, "damper (floor 1) x1"), (-1, "top floor x5"))):
+        for col, sel in enumerate((slice(None), last)):
+            a = ax[row, col]
+            if P is not None:
+                a.plot(P.time[sel], 1e3 * P.x[sel, j], color="0.6", lw=0.9, ls="--", label="passive viscous")
+            a.plot(R.time[sel], 1e3 * R.x[sel, j], lw=0.9, label=LABELS.get(ctl, ctl))
+            a.grid(alpha=0.3)
+            if col == 0:
+                a.set_ylabel(f"{nm} [mm]")
+                a.axvline(r.scenario.window[0], color="k", ls=":", lw=0.8)
+        ax[row, 1].legend(loc="upper right", fontsize=7)
+    ax[1, 0].set_xlabel("time [s] (dotted: start of the measured cycles)")
+    ax[1, 1].set_xlabel("time [s], last four cycles")
+    fig.suptitle(f"Time history, harmonic case: {LABELS.get(ctl, ctl)}")
+    return save_figure(fig, out / f"time_history_{ctl}.png")
+
+
+def fig_loops(responses: dict, ctl: str, out: Path) -> str | None:
+    hl = responses["headline"]
+    key = f"{ctl}/{hl.get(ctl)}"
+    if key not in responses["harmonic"]:
+        return None
+    import matplotlib.pyplot as plt
+
+    r = responses["harmonic"][key]
+    R = r.response
+    s = _last_cycles(r, 2)
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for a, xv, xl in ((ax[0], 1e3 * R.damper_x[s], "damper displacement [mm]"),
+                      (ax[1], 1e3 * R.damper_v[s], "damper velocity [mm/s]")):
+        a.plot(xv, R.force_des[s], lw=0.9, ls="--", label="desired")
+        a.plot(xv, R.force[s], lw=1.0, label="realised")
+        a.set_xlabel(xl)
+        a.set_ylabel("damper force [N]")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle(f"Force loops, last two cycles: {LABELS.get(ctl, ctl)}")
+    return save_figure(fig, out / f"loops_{ctl}.png")
+
+
+def fig_current(responses: dict, ctl: str, out: Path) -> str | None:
+    hl = responses["headline"]
+    key = f"{ctl}/{hl.get(ctl)}"
+    if key not in responses["harmonic"]:
+        return None
+    import matplotlib.pyplot as plt
+
+    r = responses["harmonic"][key]
+    R = r.response
+    s = _last_cycles(r, 3)
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    ax.plot(R.time[s], R.current[s], lw=0.8, label="commanded i")
+    ax.plot(R.time[s], R.u[s], lw=1.0, label="effective u (filtered)")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("current [A]")
+    ax.set_title(f"Current, last three cycles: {LABELS.get(ctl, ctl)}")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return save_figure(fig, out / f"current_{ctl}.png")
+
+
+def fig_frequency_response(res: dict, responses: dict, out: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    ratios = responses["ratios"]
+    hl = responses["headline"]
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={"width_ratios": [2, 1]})
+    for c in res["harmonic"]:
+        cur = responses["curves"][f"{c}/{hl[c]}"]
+        ax[0].plot(ratios, 1e3 * cur["x5"], marker="o", ms=3, lw=1.1, label=f"{LABELS.get(c, c)} ({hl[c]})")
+    ax[0].set_yscale("log")
+    ax[0].set_xlabel("excitation frequency / f1")
+    ax[0].set_ylabel("x5: RMS of per-cycle peaks [mm]")
+    ax[0].set_title("Frequency response, constant base-acceleration amplitude")
+    ax[0].grid(alpha=0.3, which="both")
+    ax[0].legend(fontsize=7)
+    grid = responses["passive_on_grid"]
+    cur = [float(k[:-1]) for k in grid]
+    ax[1].plot(cur, [1e3 * v for v in grid.values()], marker="o")
+    ax[1].set_xlabel("passive-on current [A]")
+    ax[1].set_ylabel("sweep peak x5 [mm]")
+    ax[1].set_title("Passive-on tuning")
+    ax[1].grid(alpha=0.3)
+    return save_figure(fig, out / "frequency_response.png")
+
+
+def write_report(res: dict, responses: dict, out: str | Path) -> dict[str, Any]:
+    """Write ``results.json``, ``table.md``, ``README.md`` and the figures into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    figs: list[str] = []
+    for ctl in ("nn_mrc", "mr_viscous"):
+        for fn in (fig_time_history, fig_loops, fig_current):
+            f = fn(responses, ctl, out)
+            if f:
+                figs.append(f)
+    for ctl in ("exact_inverse_fns", "ideal_fns"):
+        f = fig_loops(responses, ctl, out)
+        if f:
+            figs.append(f)
+    figs.append(fig_frequency_response(res, responses, out))
+    res = dict(res)
+    res["figures"] = figs
+    write_json(out / "results.json", res)
+    write_tables(res, out)
+    write_text(out / "README.md", _readme(res, figs))
+    return res
+
+
+def _readme(res: dict, figs: list[str]) -> str:
+    m = res["meta"]
+    p = res["protocol"]
+    cal = res["calibration"]
+    t = m["timings_s"]
+    lines = [
+        "# Closed-loop evaluation of the semi-active controllers",
+        "",
+        "Generated by `python -m sysid.evaluate`; do not edit by hand (rerun the command).",
+        "",
+    ]
+    if m["stand_in_networks"]:
+        lines += ["> **STAND-IN NETWORKS.** This report was produced with `--stand-in`: the inverse and reference "
+                  "networks are quick development fits (`sysid.evaluate.standin`), not the project's LM-trained "
+                  "NARX models. The model-free rows (passive, ideal, exact-inverse, clipped-optimal) are final; "
+                  "the `mr_viscous` / `nn_mrc` rows are placeholders until the trained networks are plugged in "
+                  "with `--inverse DIR --reference DIR`.", ""]
+    lines += [
+        "## Setup",
+        "",
+        f"- Frame: 5 storeys, {cal['frame']['masses_kg'][0]:g} kg floors, {cal['frame']['stiffnesses_N_m'][0]:g} "
+        f"N/m storeys, {100 * cal['frame']['damping_ratio']:g}% stiffness-proportional damping; damper between "
+        f"ground and floor 1. f1 = {fmt(cal['f0_hz'])} Hz, f_inf = {fmt(cal['f_inf_hz'])} Hz.",
+        f"- Calibration: c = {fmt(cal['c_opt_formula'])} (formula) / {fmt(cal['c_opt_exact'])} (exact) N s/m; "
+        f"g = {fmt(cal['g_opt_formula'])} (formula) / {fmt(cal['g_opt_exact'])} (exact) N/m.",
+        "- Damper: the paper's Table 1 classic Bouc-Wen model, 0-2 A, current filter eta = 100 1/s.",
+        f"- Controller: {1e3 * p['controller_dt_s']:g} ms sampling, zero-order hold; frame and damper integrated "
+        f"by RK4 with {p['rk4_substeps']} substeps per sample.",
+        f"- Harmonic case: base displacement {1e3 * p['harmonic']['base_displacement_m']:.2f} mm at "
+        f"{p['harmonic']['omega_rad_s']:g} rad/s ({p['harmonic']['frequency_ratio']:.3f} f1, "
+        f"{p['harmonic']['accel_amplitude_m_s2']:.3f} m/s^2); {p['harmonic']['n_transient']} transient cycles "
+        f"({p['harmonic']['n_transient_mr_const']} for the constant-current MR cases), then "
+        f"{p['harmonic']['n_measure']} measured cycles: J = sqrt(mean_k p_k^2), p_k the cycle peak.",
+        f"- Sweep: {len(p['sweep']['ratios'])} frequencies over {p['sweep']['ratios'][0]:.2f}-"
+        f"{p['sweep']['ratios'][-1]:.2f} f1 at the constant base-acceleration amplitude "
+        f"{p['sweep']['accel_amplitude_m_s2']:.3f} m/s^2; the figure of merit is the peak of x5 over frequency.",
+        f"- Random: {p['random']['model']}, omega_g = {p['random']['omega_g_rad_s']} rad/s, zeta_g = "
+        f"{p['random']['zeta_g']}, RMS {p['random']['rms_m_s2']} m/s^2, {p['random']['duration_s']:g} s, seed "
+        f"{p['random']['seed']}; RMS after {p['random']['transient_s']:g} s.",
+        f"- F+NS amplitude estimate: `{p['amplitude_estimate']}` (sqrt(x^2 + (xdot/omega1)^2)).",
+        f"- Networks: {m['inverse']}; {m['reference']}.",
+        "- Variant selection: " + "; ".join(f"{k}: {v}" for k, v in p["selection"].items()) + ".",
+        f"- Run time: harmonic {t['harmonic_s']:.1f} s, sweep {t['sweep_s']:.1f} s, random {t['random_s']:.1f} s"
+        + (f", total {t['total_s']:.1f} s" if "total_s" in t else "") + ".",
+        "",
+        tables_body(res),
+        "",
+        "## Every variant",
+        "",
+        variants_table(res),
+        "",
+        "## REFERENCE.md sanity checks",
+        "",
+        reference_table(res),
+        "",
+        res["reference_checks"]["note"] + ".",
+        "",
+        "## Figures",
+        "",
+    ]
+    for f in figs:
+        lines += [f"![{f}]({f})", ""]
+    ref = res["diagnostics"].get("reference_network", {})
+    lines += [
+        "## Notes",
+        "",
+        "- Sign convention: the damper force is positive with the damper's extension rate (f xdot > 0 "
+        "dissipates) and acts on floor 1 as -f.",
+        "- The ideal F+NS law sticks at each reversal (the set-valued friction force); sampled at 1 kHz the "
+        "sticking shows as chatter of sgn(xdot), which inflates a1 of `ideal_fns`. With the last-peak amplitude "
+        "estimate the chatter also corrupts the estimate and the ideal response becomes irregular, which is why "
+        "the protocol uses the energy estimate.",
+        "- The paper's \"24 N force limit at zero current\" is not reproducible with Table 1 (0 A gives 5-9 N); "
+        "see REFERENCE.md section 1.",
+    ]
+    if ref:
+        lines.append(f"- Reference network vs the ideal F+NS law on the NN-MRC trajectory: "
+                     f"{100 * ref['error_rel_rms']:.0f}% RMS difference.")
+    return "\n".join(lines) + "\n"

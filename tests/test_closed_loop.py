@@ -1,0 +1,387 @@
+"""Closed-loop simulation: physics checks against known truth, integrator accuracy, controllers, policies."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sysid._errors import DataError, SysidError
+from sysid.control import (
+    NNMRC,
+    ClippedOptimal,
+    ClosedLoop,
+    ConstantCurrent,
+    ExactInverseFNS,
+    IdealFNS,
+    MLPPolicy,
+    NoDamper,
+    PassiveViscous,
+    Scenario,
+    ViscousNNInverse,
+    calibrate,
+    cycle_peak_rms,
+    harmonic_scenario,
+    kanai_tajimi,
+    load_policy,
+    mode1_eigenvalue,
+    paper_harmonic,
+    policy_from_dict,
+    policy_from_narx,
+    random_scenario,
+    reference_frame,
+    simulate_solve_ivp,
+    sweep,
+)
+from sysid.control.excitation import Harmonic
+from sysid.control.simulate import _exact_u
+from sysid.evaluate.standin import standin_inverse, standin_reference
+from sysid.models.bouc_wen import ClassicBoucWen
+
+
+@pytest.fixture(scope="module")
+def frame():
+    return reference_frame()
+
+
+@pytest.fixture(scope="module")
+def cal(frame):
+    return calibrate(frame)
+
+
+@pytest.fixture(scope="module")
+def loop(frame):
+    return ClosedLoop(frame)
+
+
+@pytest.fixture(scope="module")
+def nets(loop):
+    """Stand-in networks (development fits; deterministic, cached per process)."""
+    return standin_inverse(seed=0), standin_reference(loop.omega1, seed=0)
+
+
+def _decay_ratio(t, y, omega_d):
+    """Damping ratio from the log decrement of successive positive peaks of y."""
+    k = np.flatnonzero((y[1:-1] > y[:-2]) & (y[1:-1] >= y[2:]) & (y[1:-1] > 0)) + 1
+    pk = y[k]
+    n = pk.size - 1
+    delta = math.log(pk[0] / pk[-1]) / n
+    return delta / math.sqrt(4 * math.pi**2 + delta**2)
+
+
+# ---------------------------------------------------------------------- physics against known truth
+def test_free_vibration_decays_at_structural_damping_ratio(frame, loop):
+    u0 = frame.modal().u0
+    s0 = np.concatenate([0.01 * u0 / u0[-1], np.zeros(frame.n)])  # mode 1, top floor at 10 mm
+    sc = Scenario(NoDamper(), Harmonic(amplitude=0.0, omega=1.0), 30.0, (0.0, 30.0), 0.0, record=True,
+                  initial=s0)
+    R = loop.run([sc])[0].response
+    zeta = _decay_ratio(R.time, R.x[:, -1], frame.modal().omega0)
+    assert zeta == pytest.approx(frame.damping_ratio, rel=0.02)
+
+
+def test_viscous_damper_adds_damping_with_the_right_sign(frame, cal, loop):
+    u0 = frame.modal().u0
+    s0 = np.concatenate([0.01 * u0 / u0[-1], np.zeros(frame.n)])
+    sc = Scenario(PassiveViscous(c=cal.c_opt_exact), Harmonic(amplitude=0.0, omega=1.0), 12.0, (0.0, 12.0),
+                  0.0, record=True, initial=s0)
+    R = loop.run([sc])[0].response
+    lam = mode1_eigenvalue(frame, 0.0, cal.c_opt_exact)
+    # envelope decay rate of the top floor over cycles 2-6 vs -Re(lambda) of the damped mode 1
+    sel = (R.time > 2.0) & (R.time < 6.0)
+    zeta = _decay_ratio(R.time[sel], R.x[sel, -1], lam.imag)
+    assert zeta > 10 * frame.damping_ratio
+    assert zeta == pytest.approx(-lam.real / abs(lam), rel=0.10)
+    # the damper dissipates: f xdot >= 0 at every sample
+    assert np.all(R.force * R.damper_v >= -1e-12)
+
+
+@pytest.mark.parametrize("ratio", [0.9, 1.0, 1.15])
+def test_viscous_matches_linear_frequency_response(frame, cal, loop, ratio):
+    om = ratio * loop.omega1
+    exc = Harmonic(amplitude=0.392, omega=om, phase=0.3)
+    c = cal.c_opt_exact
+    m = loop.run([harmonic_scenario(PassiveViscous(c=c), exc, n_transient=40, n_measure=5)])[0].metrics()
+    M, K, C, w = frame.M(), frame.K(), frame.C(), frame.w
+    Z = K + 1j * om * (C + c * np.outer(w, w)) - om**2 * M
+    X = np.linalg.solve(Z, -M @ np.ones(frame.n) * exc.amplitude)
+    a_abs = -(om**2) * X + exc.amplitude
+    assert m["x1"] == pytest.approx(abs(X[0]), rel=0.02)
+    assert m["x5"] == pytest.approx(abs(X[-1]), rel=0.02)
+    assert m["a5"] == pytest.approx(abs(a_abs[-1]), rel=0.02)
+    # in fact far tighter than 2%
+    assert m["x5"] == pytest.approx(abs(X[-1]), rel=1e-4)
+
+
+def test_integrator_step_halving_converges(frame, cal):
+    """Steady-state measures do not move when the RK4 substep is halved (0.5 -> 0.25 -> 0.125 ms)."""
+    exc = paper_harmonic()
+    for ctl in (ExactInverseFNS(g=cal.g_opt_formula), ConstantCurrent(current=2.0)):
+        J = [ClosedLoop(frame, n_sub=n).run([harmonic_scenario(ctl, exc, n_transient=20, n_measure=4)])[0]
+             .metrics()["x5"] for n in (2, 4, 8)]
+        assert abs(J[1] - J[0]) / J[2] < 1e-6, ctl.name
+        assert abs(J[2] - J[1]) / J[2] < 1e-6, ctl.name
+
+
+@pytest.mark.parametrize("kind", ["mr_2A", "exact_fns"])
+def test_kernel_matches_solve_ivp_reference(frame, loop, cal, kind):
+    """Against a tight-tolerance solve_ivp solution of the same loop; the error falls as the step is halved."""
+    ctl = ConstantCurrent(current=2.0) if kind == "mr_2A" else ExactInverseFNS(g=cal.g_opt_formula)
+    exc = paper_harmonic()
+    ref = simulate_solve_ivp(loop, ctl, exc, 1.5, rtol=1e-10, atol=1e-13)
+    scale = np.abs(ref.x[:, -1]).max()
+    err = []
+    for n_sub in (1, 2, 4):
+        got = ClosedLoop(frame, n_sub=n_sub).simulate(ctl, exc, duration=1.5).response
+        err.append(np.abs(got.x[:, -1] - ref.x[:, -1]).max() / scale)
+        if n_sub == 4:
+            assert np.abs(got.force - ref.force).max() < 1e-3  # N, on forces of 10-40 N
+    assert err[2] < 1e-5
+    assert err[2] < err[1] < err[0]
+
+
+# ---------------------------------------------------------------------- REFERENCE.md section 6 values
+@pytest.mark.parametrize(
+    "name, make, expected, n_transient",
+    [
+        ("passive_viscous c=607", lambda cal: PassiveViscous(c=cal.c_opt_formula), 0.025, 30),
+        ("ideal_fns", lambda cal: IdealFNS(g=cal.g_opt_formula), 0.014, 30),
+        ("exact_inverse_fns", lambda cal: ExactInverseFNS(g=cal.g_opt_formula), 0.019, 30),
+        ("passive_on 1 A", lambda cal: ConstantCurrent(current=1.0), 0.0275, 40),
+        ("passive_off 0 A", lambda cal: ConstantCurrent(current=0.0), 0.150, 80),
+    ],
+)
+def test_reference_values(loop, cal, name, make, expected, n_transient):
+    """REFERENCE.md section 6 (formula gains, energy amplitude estimate), within a stated 15%."""
+    m = loop.run([harmonic_scenario(make(cal), paper_harmonic(), n_transient=n_transient, n_measure=5)])[0]
+    assert m.metrics()["x5"] == pytest.approx(expected, rel=0.15), name
+
+
+# ---------------------------------------------------------------------- metrics
+def test_cycle_peak_rms_of_a_sinusoid_is_its_amplitude():
+    dt, om, Y = 1e-3, 6.98, 0.0123
+    t = np.arange(0, 40.0, dt)
+    y = Y * np.sin(om * t + 0.4)
+    J = cycle_peak_rms(t, y, 2 * np.pi / om, t_start=5.0)
+    assert J == pytest.approx(Y, rel=1e-5)
+
+
+def test_kernel_metrics_equal_metrics_of_the_recorded_history(loop):
+    exc = paper_harmonic()
+    r = loop.run([harmonic_scenario(ConstantCurrent(current=0.8), exc, n_transient=20, n_measure=5,
+                                    record=True)])[0]
+    R = r.response
+    J = cycle_peak_rms(R.time, R.x[:, -1], exc.period, r.scenario.window[0], n_cycles=5)
+    assert r.metrics()["x5"] == pytest.approx(J, rel=1e-12)
+    Ja = cycle_peak_rms(R.time, R.a[:, 0], exc.period, r.scenario.window[0], n_cycles=5)
+    assert r.metrics()["a1"] == pytest.approx(Ja, rel=1e-12)
+
+
+def test_absolute_acceleration_of_a_rigid_base_motion(loop):
+    """At rest relative to the ground the absolute acceleration equals the ground acceleration."""
+    exc = Harmonic(amplitude=0.5, omega=0.05)  # quasi-static: relative motion ~ a/omega1^2 tiny
+    r = loop.run([Scenario(NoDamper(), exc, 20.0, (10.0, 20.0), 0.0, record=True)])[0].response
+    assert np.abs(r.a[:, -1] - r.ag).max() < 0.02 * 0.5
+
+
+# ---------------------------------------------------------------------- vectorisation
+def test_vectorised_scenarios_equal_one_by_one(loop, cal, nets):
+    inv, ref = nets
+    exs = sweep(loop.omega1, n=13)
+    scs = [
+        harmonic_scenario(PassiveViscous(c=cal.c_opt_exact), exs[3], n_transient=20, n_measure=3),
+        harmonic_scenario(ExactInverseFNS(g=cal.g_opt_exact), exs[7], n_transient=20, n_measure=3),
+        harmonic_scenario(NNMRC(g=cal.g_opt_formula, reference_policy=ref, inverse_policy=inv), exs[5],
+                          n_transient=20, n_measure=3),
+        harmonic_scenario(ViscousNNInverse(c=cal.c_opt_formula, inverse_policy=inv), exs[9], n_transient=20,
+                          n_measure=3),
+        random_scenario(ClippedOptimal.lqr(loop.frame, r=3e-3), kanai_tajimi(12.0, seed=3), t_transient=2.0),
+    ]
+    together = loop.run(scs, threads=2)
+    for sc, r in zip(scs, together, strict=True):
+        alone = loop.run([sc], threads=1)[0]
+        np.testing.assert_allclose(r.peaks, alone.peaks, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(r.rms, alone.rms, rtol=1e-12, atol=0)
+        assert r.stats == alone.stats
+
+
+# ---------------------------------------------------------------------- controllers
+def test_clipped_optimal_only_switches_on_when_dissipative_and_larger(loop):
+    ctl = ClippedOptimal.lqr(loop.frame, r=3e-3)
+    R = loop.simulate(ctl, kanai_tajimi(20.0, seed=1)).response
+    on = R.current > 0
+    assert set(np.unique(R.current)) <= {0.0, ctl.i_max}
+    assert on.any() and (~on).any()
+    # i = i_max H((f_c - f) f): on only when the desired force has the damper force's sign and exceeds it
+    assert np.all((R.force_des[on] - R.force[on]) * R.force[on] > 0)
+    assert np.all(R.force_des[on] * R.force[on] > 0)
+
+
+def test_fns_desired_force_is_always_dissipative(loop, cal):
+    for amp in ("peak", "energy"):
+        R = loop.simulate(IdealFNS(g=cal.g_opt_exact, amplitude=amp), paper_harmonic(), n_transient=5,
+                          n_measure=3).response
+        assert np.all(R.force_des * R.damper_v >= -1e-12)
+
+
+def test_inverse_controllers_give_zero_current_when_fdes_not_dissipative(loop, cal, nets):
+    inv, ref = nets
+    for ctl in (NNMRC(g=cal.g_opt_formula, reference_policy=ref, inverse_policy=inv),
+                ExactInverseFNS(g=cal.g_opt_formula)):
+        R = loop.simulate(ctl, paper_harmonic(), n_transient=5, n_measure=3).response
+        bad = R.force_des * R.damper_v < 0
+        assert np.all(R.current[bad] == 0.0)
+        assert np.all((R.current >= 0) & (R.current <= 2.0))
+
+
+def test_exact_inverse_solves_the_force_equation():
+    dm = ClassicBoucWen.table1()
+    p = dm.to_vector()
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        z = rng.uniform(0.2, 1.2)
+        v = rng.uniform(0.0, 0.1)
+        u = rng.uniform(0.0, 2.0)
+        f = float(dm.alpha(u) * z + dm.c0(u) * v)
+        got = _exact_u(z, v, f, p, 2.0)
+        assert got == pytest.approx(u, abs=1e-9)
+    # unattainable: below the 0 A force -> 0 A, above the 2 A force -> 2 A
+    assert _exact_u(1.0, 0.05, 0.1, p, 2.0) == 0.0
+    assert _exact_u(1.0, 0.05, 500.0, p, 2.0) == 2.0
+
+
+def test_controller_validation(loop):
+    with pytest.raises(DataError, match="positive"):
+        PassiveViscous(c=-10.0)
+    with pytest.raises(DataError, match="current"):
+        ConstantCurrent(current=-1.0)
+    with pytest.raises(DataError, match="MLPPolicy"):
+        NNMRC(g=4000.0, reference_policy=None, inverse_policy=None)
+    with pytest.raises(DataError, match="amplitude"):
+        IdealFNS(g=4000.0, amplitude="max")
+    with pytest.raises(DataError, match="gain has"):
+        loop.run([harmonic_scenario(ClippedOptimal(gain=np.zeros(4)), paper_harmonic())])
+    with pytest.raises(DataError, match="controller interval"):
+        loop.run([random_scenario(ConstantCurrent(current=1.0), kanai_tajimi(10.0, dt=2e-3))])
+
+
+# ---------------------------------------------------------------------- excitations
+def test_excitations():
+    exc = paper_harmonic()
+    assert exc.amplitude == pytest.approx(6.98**2 * 8.05e-3)
+    assert exc.amplitude == pytest.approx(0.392, abs=1e-3)
+    assert exc.base_displacement == pytest.approx(8.05e-3)
+    assert len(sweep(7.17)) >= 13
+    with pytest.raises(DataError, match="13"):
+        sweep(7.17, n=7)
+    a = kanai_tajimi(30.0, seed=5, rms=0.2)
+    b = kanai_tajimi(30.0, seed=5, rms=0.2)
+    c = kanai_tajimi(30.0, seed=6, rms=0.2)
+    np.testing.assert_array_equal(a.ag, b.ag)
+    assert not np.array_equal(a.ag, c.ag)
+    assert a.rms == pytest.approx(0.2)
+
+
+# ---------------------------------------------------------------------- policies
+def test_kernel_network_equals_numpy_network(loop, cal, nets):
+    inv, ref = nets
+    ctl = NNMRC(g=cal.g_opt_formula, reference_policy=ref, inverse_policy=inv)
+    R = loop.simulate(ctl, paper_harmonic(), n_transient=5, n_measure=3).response
+    f_ref = ref.evaluate(ref.lagged_features({"x": R.damper_x, "v": R.damper_v})) * ctl.g
+    np.testing.assert_allclose(R.force_des, f_ref, rtol=1e-9, atol=1e-9)
+    i_nn = inv.evaluate(inv.lagged_features({"v": R.damper_v, "f": R.force_des}))
+    i_nn = np.where(R.force_des * R.damper_v < 0, 0.0, i_nn)
+    np.testing.assert_allclose(R.current, i_nn, rtol=1e-9, atol=1e-12)
+
+
+def _tiny_layers(rng, nf, h=4):
+    return [(rng.normal(size=(h, nf)), rng.normal(size=h)), (rng.normal(size=(1, h)), rng.normal(size=1))]
+
+
+def test_policy_formats_agree():
+    rng = np.random.default_rng(1)
+    layers = _tiny_layers(rng, 6)
+    lo, hi = -rng.uniform(1, 2, 6), rng.uniform(1, 2, 6)
+    a = MLPPolicy.from_lags(layers=layers, inputs=["v", "f"], lags={"v": [0, 1, 2], "f": [0, 1, 2]},
+                            transforms={"v": "abs", "f": "abs"}, lag_step=2, x_min=lo, x_max=hi, y_min=0.0,
+                            y_max=2.0, clip=(0.0, 2.0), output="i")
+    # the documented to_numpy() layout
+    b = policy_from_narx(type("N", (), {"to_numpy": lambda self: {
+        "layers": layers, "activation": "tanh", "inputs": ["v", "f"], "lags": {"v": [0, 1, 2], "f": [0, 1, 2]},
+        "transforms": {"v": "abs", "f": "abs"}, "lag_step": 2, "x_min": lo, "x_max": hi, "y_min": [0.0],
+        "y_max": [2.0], "clip": (0.0, 2.0), "output": "i"}})())
+    # the numpy_weights() layout of sysid.models.narx
+    shift, scale = 0.5 * (lo + hi), 2.0 / (hi - lo)
+    regs = [{"signal": s, "transform": "abs", "shift": 2 * k} for s in ("v", "f") for k in range(3)]
+    c = policy_from_narx(type("M", (), {"numpy_weights": lambda self: {
+        "layers": layers, "activation": "tanh", "x_shift": shift, "x_scale": scale, "y_shift": np.array([1.0]),
+        "y_scale": np.array([1.0]), "clip": (0.0, 2.0), "regressors": regs, "lag_step": 2, "output": "i"}})())
+    X = rng.normal(size=(50, 6))
+    for p in (b, c, policy_from_dict(json.loads(json.dumps(a.to_dict())))):
+        np.testing.assert_allclose(p.evaluate(X), a.evaluate(X), rtol=1e-12)
+        assert [f.shift for f in p.features] == [0, 2, 4, 0, 2, 4]
+
+
+def test_policy_validation_errors():
+    rng = np.random.default_rng(2)
+    with pytest.raises(DataError, match="transpose"):
+        MLPPolicy.from_lags(layers=[(rng.normal(size=(4, 2)), np.zeros(4)), (rng.normal(size=(4, 1)), np.zeros(4))],
+                            inputs=["v"], lags={"v": [0, 1]})
+    with pytest.raises(DataError, match="unknown input signal"):
+        MLPPolicy.from_lags(layers=_tiny_layers(rng, 1), inputs=["temperature"], lags={"temperature": [0]})
+    with pytest.raises(DataError, match="lag 0"):
+        MLPPolicy.from_lags(layers=_tiny_layers(rng, 2), inputs=["v", "i"], lags={"v": [0], "i": [0]}, output="i")
+    with pytest.raises(DataError, match="integer multiple"):
+        p = MLPPolicy.from_lags(layers=_tiny_layers(rng, 1), inputs=["v"], lags={"v": [0]}, dt=1.5e-3)
+        p.pack(1e-3, 4)
+
+
+def test_narx_output_feedback_is_fed_back(loop):
+    """A NARX inverse with its own past output as input: the kernel feeds the clipped command back."""
+    rng = np.random.default_rng(3)
+    pol = MLPPolicy.from_lags(layers=_tiny_layers(rng, 3), inputs=["v", "f", "i"],
+                              lags={"v": [0], "f": [0], "i": [1]}, transforms={"v": "abs", "f": "abs"},
+                              clip=(0.0, 2.0), output="i", x_min=[0, 0, 0], x_max=[0.1, 30, 2], y_min=0, y_max=2)
+    R = loop.simulate(ViscousNNInverse(c=445.0, inverse_policy=pol), paper_harmonic(), n_transient=2,
+                      n_measure=2).response
+    i_prev = np.concatenate([[0.0], R.current[:-1]])
+    expect = pol.evaluate(np.column_stack([np.abs(R.damper_v), np.abs(R.force_des), i_prev]))
+    np.testing.assert_allclose(R.current, expect, rtol=1e-9, atol=1e-12)
+
+
+def test_policy_save_and_load(tmp_path, nets):
+    inv, _ = nets
+    inv.save(tmp_path)
+    back = load_policy(tmp_path, role="inverse")
+    X = np.random.default_rng(0).uniform(0, 1, (20, inv.n_features))
+    np.testing.assert_allclose(back.evaluate(X), inv.evaluate(X), rtol=1e-12)
+    with pytest.raises(SysidError, match="does not exist"):
+        load_policy(tmp_path / "missing", role="inverse")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SysidError, match="has no policy.json"):
+        load_policy(tmp_path / "empty", role="reference")
+
+
+def test_policy_from_the_repository_narx_regressor(tmp_path):
+    """The repository's NARXRegressor (numpy_weights layout, output feedback) converts exactly."""
+    narx = pytest.importorskip("sysid.models.narx")
+    if not hasattr(narx.NARXRegressor, "numpy_weights"):
+        pytest.skip("NARXRegressor has no numpy_weights() in this build")
+    rng = np.random.default_rng(0)
+    n = 1500
+    rec = {"v": 0.05 * rng.normal(size=n), "f": 10 * rng.normal(size=n)}
+    rec["i"] = np.clip(np.abs(rec["f"]) / 20 + np.abs(rec["v"]), 0, 2)
+    m = narx.NARXRegressor(inputs=["v", "f"], output="i", lags={"v": [0, 1, 2, 3], "f": [0, 1, 2, 3], "i": [1]},
+                           transforms={"v": "abs", "f": "abs"}, hidden=(4,), epochs=3, clip=(0.0, 2.0))
+    m.fit([rec])
+    pol = policy_from_narx(m, name="inverse")
+    want = m.predict([rec], mode="one-step")
+    want = want[0] if isinstance(want, list) else want
+    got = pol.evaluate(pol.lagged_features(rec))
+    ok = np.isfinite(want)
+    np.testing.assert_allclose(got[ok], want[ok], rtol=1e-12, atol=1e-12)
+    m.save(tmp_path)
+    back = load_policy(tmp_path, role="inverse")
+    np.testing.assert_allclose(back.evaluate(pol.lagged_features(rec)), got, rtol=1e-12)
