@@ -1,0 +1,630 @@
+"""Feed-forward networks trained by Levenberg-Marquardt, with MATLAB-style normalisation.
+
+:class:`LMMLPRegressor` is a scikit-learn regressor (``fit`` / ``predict`` / ``get_params`` /
+``clone``) around :func:`sysid.train.lm.train_lm`. Inputs and targets are normalised inside the
+model (``"minmax"`` maps the training range to [-1, 1] like MATLAB's ``mapminmax``), and the
+learned network is kept as plain numpy arrays, so predictions are device independent and a
+saved model (JSON + ``.npz``, no pickle) predicts bit-for-bit the same after loading.
+
+:class:`NumpyMLP` is the exported network (weights, activation, normalisation) with a fast
+numpy forward pass, for closed-loop simulation at 1 kHz.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.utils.validation import check_is_fitted, validate_data
+from torch import nn
+
+from sysid._errors import DataError, FitError
+from sysid._io import read_json, read_npz, write_json, write_npz
+from sysid.train.lm import LMState, block_split, train_lm
+
+__all__ = [
+    "ACTIVATIONS",
+    "LMMLPRegressor",
+    "NumpyMLP",
+    "build_mlp",
+    "fit_normalization",
+    "nguyen_widrow_init",
+]
+
+#: Hidden-layer activations; the output layer is linear.
+ACTIVATIONS = ("tanh", "logistic", "relu", "identity")
+_TORCH_ACT = {"tanh": nn.Tanh, "logistic": nn.Sigmoid, "relu": nn.ReLU, "identity": nn.Identity}
+_FORMAT_VERSION = 1
+
+
+# --------------------------------------------------------------------------------------------
+# Building blocks
+# --------------------------------------------------------------------------------------------
+def _act_np(z: np.ndarray, act: str) -> np.ndarray:
+    if act == "tanh":
+        return np.tanh(z, out=z)
+    if act == "logistic":
+        return 1.0 / (1.0 + np.exp(-z))
+    if act == "relu":
+        return np.maximum(z, 0.0, out=z)
+    return z
+
+
+def fit_normalization(a: np.ndarray, mode: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """Affine normalisation ``a_n = (a - shift) * scale`` per column, fitted on ``a``.
+
+    Parameters
+    ----------
+    a : numpy.ndarray, shape (n, k)
+        Training data.
+    mode : {"minmax", "standard", None}
+        ``"minmax"`` maps ``[min, max]`` to ``[-1, 1]`` (MATLAB ``mapminmax``);
+        ``"standard"`` gives zero mean, unit standard deviation; None is the identity.
+        Constant columns get ``scale = 1`` (they are only centred).
+
+    Returns
+    -------
+    shift, scale : numpy.ndarray, shape (k,)
+    """
+    k = a.shape[1]
+    if mode is None:
+        return np.zeros(k), np.ones(k)
+    if mode == "minmax":
+        lo, hi = a.min(axis=0), a.max(axis=0)
+        span = hi - lo
+        shift = 0.5 * (hi + lo)
+        scale = np.where(span > 0, 2.0 / np.where(span > 0, span, 1.0), 1.0)
+        return shift.astype(float), scale.astype(float)
+    if mode == "standard":
+        mu, sd = a.mean(axis=0), a.std(axis=0)
+        return mu.astype(float), np.where(sd > 0, 1.0 / np.where(sd > 0, sd, 1.0), 1.0)
+    raise FitError(f"normalize must be 'minmax', 'standard' or None, got {mode!r}")
+
+
+def nguyen_widrow_init(sizes: Sequence[int], rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Nguyen-Widrow initial weights (MATLAB ``initnw``) for inputs normalised to [-1, 1].
+
+    Hidden layer with ``S`` neurons and ``R`` inputs: rows of ``W`` are random directions of
+    magnitude ``0.7 * S**(1/R)`` and the biases are spread evenly over ``[-mag, mag]``, so the
+    active regions of the neurons tile the input range. The linear output layer gets uniform
+    weights and biases in [-1, 1] (as ``initnw`` does for ``purelin``).
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Layer widths ``(n_in, h1, ..., n_out)``.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    list of (W, b)
+        ``W`` of shape ``(n_out_layer, n_in_layer)``, ``b`` of shape ``(n_out_layer,)``.
+    """
+    layers = []
+    L = len(sizes) - 1
+    for i in range(L):
+        R, S = int(sizes[i]), int(sizes[i + 1])
+        if i < L - 1:
+            mag = 0.7 * S ** (1.0 / R)
+            W = rng.uniform(-1.0, 1.0, size=(S, R))
+            norms = np.linalg.norm(W, axis=1, keepdims=True)
+            W = mag * W / np.where(norms > 0, norms, 1.0)
+            b = mag * np.linspace(-1.0, 1.0, S) * np.sign(W[:, 0]) if S > 1 else np.zeros(S)
+        else:
+            W = rng.uniform(-1.0, 1.0, size=(S, R))
+            b = rng.uniform(-1.0, 1.0, size=S)
+        layers.append((W, b))
+    return layers
+
+
+def build_mlp(
+    n_in: int,
+    hidden: Sequence[int],
+    n_out: int,
+    activation: str = "tanh",
+    *,
+    dtype: torch.dtype = torch.float64,
+    device: str | torch.device = "cpu",
+) -> nn.Sequential:
+    """``nn.Sequential`` of Linear layers with ``activation`` between them and a linear output."""
+    if activation not in ACTIVATIONS:
+        raise FitError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
+    sizes = [int(n_in), *[int(h) for h in hidden], int(n_out)]
+    mods: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        mods.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2 and activation != "identity":
+            mods.append(_TORCH_ACT[activation]())
+    return nn.Sequential(*mods).to(device=device, dtype=dtype)
+
+
+@dataclass
+class NumpyMLP:
+    """A trained network as plain numpy arrays, evaluated in physical units.
+
+    ``y = denorm(f(norm(x)))`` with ``norm(x) = (x - x_shift) * x_scale`` and
+    ``denorm(t) = t / y_scale + y_shift``; ``f`` applies ``activation`` after every layer but
+    the last. The optional ``clip = (lo, hi)`` bounds the output.
+
+    Attributes
+    ----------
+    layers : list of (W, b)
+        ``W`` of shape ``(n_out, n_in)`` (torch convention), ``b`` of shape ``(n_out,)``.
+    activation : str
+    x_shift, x_scale : numpy.ndarray, shape (n_features,)
+    y_shift, y_scale : numpy.ndarray, shape (n_outputs,)
+    clip : tuple of float or None
+    """
+
+    layers: list[tuple[np.ndarray, np.ndarray]]
+    activation: str
+    x_shift: np.ndarray
+    x_scale: np.ndarray
+    y_shift: np.ndarray
+    y_scale: np.ndarray
+    clip: tuple[float, float] | None = None
+
+    @property
+    def n_features(self) -> int:
+        return int(self.layers[0][0].shape[1])
+
+    @property
+    def n_outputs(self) -> int:
+        return int(self.layers[-1][0].shape[0])
+
+    def forward_normalized(self, Z: np.ndarray) -> np.ndarray:
+        """Network on normalised inputs ``Z`` (n, n_features) -> normalised outputs (n, n_outputs)."""
+        a = Z
+        last = len(self.layers) - 1
+        for i, (W, b) in enumerate(self.layers):
+            a = a @ W.T + b
+            if i < last:
+                a = _act_np(a, self.activation)
+        return a
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        """Evaluate on physical inputs ``X`` of shape (n, n_features) or (n_features,)."""
+        X = np.asarray(X, dtype=np.float64)
+        one = X.ndim == 1
+        Z = (np.atleast_2d(X) - self.x_shift) * self.x_scale
+        Y = self.forward_normalized(Z) / self.y_scale + self.y_shift
+        if self.clip is not None:
+            np.clip(Y, self.clip[0], self.clip[1], out=Y)
+        return Y[0] if one else Y
+
+    def folded(self) -> NumpyMLP:
+        """Same network with the normalisation folded into the first and last layers.
+
+        The result has identity normalisation and evaluates with two fewer vector operations
+        per call; predictions agree to rounding (~1e-15 relative).
+        """
+        layers = [(W.copy(), b.copy()) for W, b in self.layers]
+        W0, b0 = layers[0]
+        W0s = W0 * self.x_scale[None, :]
+        layers[0] = (W0s, b0 - W0s @ self.x_shift)
+        WL, bL = layers[-1]
+        layers[-1] = (WL / self.y_scale[:, None], bL / self.y_scale + self.y_shift)
+        k, m = self.n_features, self.n_outputs
+        return NumpyMLP(layers, self.activation, np.zeros(k), np.ones(k), np.zeros(m), np.ones(m), self.clip)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (normalisation, shapes, activation; weights as nested lists)."""
+        return {
+            "activation": self.activation,
+            "x_shift": self.x_shift.tolist(),
+            "x_scale": self.x_scale.tolist(),
+            "y_shift": self.y_shift.tolist(),
+            "y_scale": self.y_scale.tolist(),
+            "clip": list(self.clip) if self.clip is not None else None,
+            "layer_shapes": [list(W.shape) for W, _ in self.layers],
+        }
+
+
+# --------------------------------------------------------------------------------------------
+# Shared estimator machinery
+# --------------------------------------------------------------------------------------------
+_LM_PARAMS = (
+    "hidden",
+    "activation",
+    "mu",
+    "mu_dec",
+    "mu_inc",
+    "mu_max",
+    "min_grad",
+    "epochs",
+    "goal",
+    "max_fail",
+    "val_fraction",
+    "regularization",
+    "l2",
+    "marquardt_scaling",
+    "normalize",
+    "init",
+    "seed",
+    "device",
+    "dtype",
+    "chunk_size",
+)
+
+
+def _torch_dtype(name: str) -> torch.dtype:
+    try:
+        return {"float64": torch.float64, "float32": torch.float32}[name]
+    except KeyError:
+        raise FitError(f"dtype must be 'float64' or 'float32', got {name!r}") from None
+
+
+class _LMNetMixin:
+    """Parameter checks, network fitting, numpy export and storage shared by the estimators."""
+
+    # set by subclasses' __init__
+    hidden: Sequence[int]
+    activation: str
+    normalize: str | None
+    callback: Callable[[LMState], bool | None] | None
+
+    def _check_lm_params(self) -> None:
+        hid = self.hidden
+        if isinstance(hid, int | np.integer):
+            hid = (int(hid),)
+        try:
+            hid = tuple(int(h) for h in hid)
+        except TypeError:
+            raise FitError(f"hidden must be an int or a sequence of ints, got {self.hidden!r}") from None
+        if any(h < 1 for h in hid):
+            raise FitError(f"hidden layer sizes must be >= 1, got {self.hidden!r}")
+        self._hidden = hid
+        if self.activation not in ACTIVATIONS:
+            raise FitError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
+        if self.normalize not in ("minmax", "standard", None):
+            raise FitError(f"normalize must be 'minmax', 'standard' or None, got {self.normalize!r}")
+        if self.init not in ("nguyen-widrow", "torch"):
+            raise FitError(f"init must be 'nguyen-widrow' or 'torch', got {self.init!r}")
+        if not (0.0 <= float(self.val_fraction) < 1.0):
+            raise FitError(f"val_fraction must be in [0, 1), got {self.val_fraction!r}")
+        _torch_dtype(self.dtype)
+
+    def _init_layers(self, sizes: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
+        if self.init == "nguyen-widrow":
+            return nguyen_widrow_init(sizes, np.random.default_rng(self.seed))
+        gen_state = torch.random.get_rng_state()
+        try:
+            torch.manual_seed(int(self.seed) if self.seed is not None else 0)
+            net = build_mlp(sizes[0], sizes[1:-1], sizes[-1], self.activation)
+        finally:
+            torch.random.set_rng_state(gen_state)
+        lins = [m for m in net if isinstance(m, nn.Linear)]
+        return [(m.weight.detach().numpy().copy(), m.bias.detach().numpy().copy()) for m in lins]
+
+    def _fit_network(
+        self,
+        X: np.ndarray,
+        Y: np.ndarray,
+        X_val: np.ndarray | None,
+        Y_val: np.ndarray | None,
+    ) -> None:
+        """Normalise, initialise and LM-train; sets weights_, normalisation and result_."""
+        if X.shape[0] == 0:
+            raise DataError("no training samples; pass more data or lower val_fraction")
+        if X_val is None and float(self.val_fraction) > 0:
+            tr, va = block_split(X.shape[0], (1.0 - float(self.val_fraction), float(self.val_fraction)))
+            if va.size > 0 and tr.size > 0:
+                X, Y, X_val, Y_val = X[tr], Y[tr], X[va], Y[va]
+        self.x_shift_, self.x_scale_ = fit_normalization(X, self.normalize)
+        self.y_shift_, self.y_scale_ = fit_normalization(Y, self.normalize)
+        Zx = (X - self.x_shift_) * self.x_scale_
+        Zy = (Y - self.y_shift_) * self.y_scale_
+        Zxv = Zyv = None
+        if X_val is not None:
+            Zxv = (X_val - self.x_shift_) * self.x_scale_
+            Zyv = (Y_val - self.y_shift_) * self.y_scale_
+        sizes = [X.shape[1], *self._hidden, Y.shape[1]]
+        layers0 = self._init_layers(sizes)
+        dt = _torch_dtype(self.dtype)
+        net = build_mlp(sizes[0], sizes[1:-1], sizes[-1], self.activation, dtype=dt, device=self.device)
+        lins = [m for m in net if isinstance(m, nn.Linear)]
+        with torch.no_grad():
+            for lin, (W, b) in zip(lins, layers0, strict=True):
+                lin.weight.copy_(torch.from_numpy(W))
+                lin.bias.copy_(torch.from_numpy(b))
+        res = train_lm(
+            net,
+            Zx,
+            Zy,
+            Zxv,
+            Zyv,
+            mu=self.mu,
+            mu_dec=self.mu_dec,
+            mu_inc=self.mu_inc,
+            mu_max=self.mu_max,
+            min_grad=self.min_grad,
+            epochs=self.epochs,
+            goal=self.goal,
+            max_fail=self.max_fail,
+            regularization=self.regularization,
+            l2=self.l2,
+            marquardt_scaling=self.marquardt_scaling,
+            chunk_size=self.chunk_size,
+            device=self.device,
+            dtype=dt,
+            callback=self.callback,
+            num_threads=self.num_threads,
+        )
+        self.weights_ = [
+            (m.weight.detach().cpu().double().numpy().copy(), m.bias.detach().cpu().double().numpy().copy())
+            for m in lins
+        ]
+        self.result_ = res
+        self.n_outputs_ = Y.shape[1]
+
+    def _numpy_net(self, clip: tuple[float, float] | None = None) -> NumpyMLP:
+        return NumpyMLP(
+            [(W, b) for W, b in self.weights_],
+            self.activation,
+            self.x_shift_,
+            self.x_scale_,
+            self.y_shift_,
+            self.y_scale_,
+            clip,
+        )
+
+    def to_torch(self, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float64) -> nn.Sequential:
+        """The fitted network as an ``nn.Sequential`` on normalised inputs/outputs."""
+        check_is_fitted(self, "weights_")
+        sizes = [self.weights_[0][0].shape[1], *[W.shape[0] for W, _ in self.weights_]]
+        net = build_mlp(sizes[0], sizes[1:-1], sizes[-1], self.activation, dtype=dtype, device=device)
+        lins = [m for m in net if isinstance(m, nn.Linear)]
+        with torch.no_grad():
+            for lin, (W, b) in zip(lins, self.weights_, strict=True):
+                lin.weight.copy_(torch.from_numpy(W))
+                lin.bias.copy_(torch.from_numpy(b))
+        return net
+
+    # ---- storage
+    def _stored_params(self) -> dict[str, Any]:
+        params = self.get_params(deep=False)
+        params.pop("callback", None)
+        for k, v in list(params.items()):
+            if isinstance(v, tuple):
+                params[k] = list(v)
+        return params
+
+    def _save_common(self, path: str | os.PathLike, extra: dict[str, Any]) -> Path:
+        check_is_fitted(self, "weights_")
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        arrays: dict[str, np.ndarray] = {}
+        for i, (W, b) in enumerate(self.weights_):
+            arrays[f"W{i}"] = W
+            arrays[f"b{i}"] = b
+        for k in ("x_shift_", "x_scale_", "y_shift_", "y_scale_"):
+            arrays[k.rstrip("_")] = getattr(self, k)
+        write_npz(path / "weights.npz", **arrays)
+        cfg = {
+            "format": f"sysid.{type(self).__name__}",
+            "format_version": _FORMAT_VERSION,
+            "params": self._stored_params(),
+            "normalization": {
+                "mode": self.normalize,
+                "x_shift": self.x_shift_.tolist(),
+                "x_scale": self.x_scale_.tolist(),
+                "y_shift": self.y_shift_.tolist(),
+                "y_scale": self.y_scale_.tolist(),
+            },
+            "layer_shapes": [list(W.shape) for W, _ in self.weights_],
+            "n_outputs": int(self.n_outputs_),
+            "training": self.result_.summary() if getattr(self, "result_", None) is not None else None,
+            **extra,
+        }
+        write_json(path / "config.json", cfg)
+        return path
+
+    @classmethod
+    def _load_common(cls, path: str | os.PathLike) -> tuple[Any, dict[str, Any]]:
+        path = Path(path)
+        cfg_path, w_path = path / "config.json", path / "weights.npz"
+        if not cfg_path.is_file() or not w_path.is_file():
+            raise DataError(
+                f"{path} is not a saved {cls.__name__}: expected config.json and weights.npz in it "
+                f"(write them with {cls.__name__}.save(dir))"
+            )
+        cfg = read_json(cfg_path)
+        if cfg.get("format") != f"sysid.{cls.__name__}":
+            raise DataError(
+                f"{cfg_path} holds a {cfg.get('format')!r} model, not sysid.{cls.__name__}; "
+                "load it with the matching class"
+            )
+        if int(cfg.get("format_version", 0)) > _FORMAT_VERSION:
+            raise DataError(f"{cfg_path} was written by a newer sysid (format {cfg['format_version']}); upgrade sysid")
+        params = dict(cfg["params"])
+        for k in ("hidden",):
+            if isinstance(params.get(k), list):
+                params[k] = tuple(params[k])
+        est = cls(**params)
+        arr = read_npz(w_path)
+        n_layers = len(cfg["layer_shapes"])
+        est.weights_ = [(arr[f"W{i}"], arr[f"b{i}"]) for i in range(n_layers)]
+        for k in ("x_shift", "x_scale", "y_shift", "y_scale"):
+            setattr(est, k + "_", arr[k])
+        est.n_outputs_ = int(cfg["n_outputs"])
+        est.result_ = None
+        est.training_summary_ = cfg.get("training")
+        return est, cfg
+
+
+# --------------------------------------------------------------------------------------------
+# LMMLPRegressor
+# --------------------------------------------------------------------------------------------
+class LMMLPRegressor(_LMNetMixin, RegressorMixin, BaseEstimator):
+    """Multilayer perceptron trained by Levenberg-Marquardt (MATLAB ``feedforwardnet`` + ``trainlm``).
+
+    Parameters
+    ----------
+    hidden : int or tuple of int, default (10,)
+        Hidden layer widths.
+    activation : {"tanh", "logistic", "relu", "identity"}, default "tanh"
+        Hidden-layer activation; the output layer is linear.
+    mu, mu_dec, mu_inc, mu_max, min_grad, epochs, goal, max_fail
+        Levenberg-Marquardt options, see :func:`sysid.train.lm.train_lm` (defaults as
+        ``trainlm``: 1e-3, 0.1, 10, 1e10, 1e-7, 1000, 0, 6). ``goal`` and all losses in
+        ``result_`` are MSEs of the *normalised* targets.
+    val_fraction : float, default 0.15
+        Without explicit validation data, the last contiguous ``val_fraction`` of the samples
+        is held out for early stopping (never shuffled). 0 trains on everything.
+    regularization : {None, "l2", "bayes"}, default None
+        Weight decay (``l2``) or Bayesian regularisation (``trainbr``; use ``val_fraction=0``).
+    l2 : float, default 0
+        Weight-decay coefficient relative to the sum of squared normalised errors.
+    marquardt_scaling : bool, default False
+        Damp with ``diag(J^T J)`` instead of the identity.
+    normalize : {"minmax", "standard", None}, default "minmax"
+        Normalisation of inputs and targets stored in the model.
+    init : {"nguyen-widrow", "torch"}, default "nguyen-widrow"
+        Initial weights (MATLAB ``initnw`` or PyTorch's default), drawn from ``seed``.
+    seed : int, default 0
+        Seed of the initial weights; the same seed gives the same fitted weights.
+    device : str, default "cpu"
+        Training device (``"cuda"`` works when available); predictions use numpy.
+    dtype : {"float64", "float32"}, default "float64"
+        Training precision.
+    callback : callable, optional
+        ``callback(state: LMState) -> bool | None`` per epoch; True stops training.
+    chunk_size : int, optional
+        Samples per Jacobian chunk (memory ``O(P^2 + chunk_size * P)``).
+    num_threads : int, "auto" or None, default "auto"
+        CPU threads during training (see :func:`sysid.train.lm.train_lm`).
+
+    Attributes
+    ----------
+    weights_ : list of (W, b)
+        Fitted layers as numpy arrays (``W`` of shape ``(n_out, n_in)``), on normalised data.
+    x_shift_, x_scale_, y_shift_, y_scale_ : numpy.ndarray
+        Normalisation ``z = (x - shift) * scale``.
+    n_features_in_, n_outputs_ : int
+    result_ : LMResult
+        Training record (history, stop reason, best epoch); None after :meth:`load`.
+    """
+
+    def __init__(
+        self,
+        hidden: int | Sequence[int] = (10,),
+        activation: str = "tanh",
+        mu: float = 1e-3,
+        mu_dec: float = 0.1,
+        mu_inc: float = 10.0,
+        mu_max: float = 1e10,
+        min_grad: float = 1e-7,
+        epochs: int = 1000,
+        goal: float = 0.0,
+        max_fail: int | None = 6,
+        val_fraction: float = 0.15,
+        regularization: str | None = None,
+        l2: float = 0.0,
+        marquardt_scaling: bool = False,
+        normalize: str | None = "minmax",
+        init: str = "nguyen-widrow",
+        seed: int | None = 0,
+        device: str = "cpu",
+        dtype: str = "float64",
+        callback: Callable[[LMState], bool | None] | None = None,
+        chunk_size: int | None = None,
+        num_threads: int | str | None = "auto",
+    ) -> None:
+        self.hidden = hidden
+        self.activation = activation
+        self.mu = mu
+        self.mu_dec = mu_dec
+        self.mu_inc = mu_inc
+        self.mu_max = mu_max
+        self.min_grad = min_grad
+        self.epochs = epochs
+        self.goal = goal
+        self.max_fail = max_fail
+        self.val_fraction = val_fraction
+        self.regularization = regularization
+        self.l2 = l2
+        self.marquardt_scaling = marquardt_scaling
+        self.normalize = normalize
+        self.init = init
+        self.seed = seed
+        self.device = device
+        self.dtype = dtype
+        self.callback = callback
+        self.chunk_size = chunk_size
+        self.num_threads = num_threads
+
+    def fit(self, X: Any, y: Any, X_val: Any = None, y_val: Any = None) -> LMMLPRegressor:
+        """Fit the network.
+
+        Parameters
+        ----------
+        X : array-like, shape (n_samples, n_features)
+        y : array-like, shape (n_samples,) or (n_samples, n_outputs)
+        X_val, y_val : array-like, optional
+            Validation data for early stopping; when omitted the last ``val_fraction`` block of
+            ``X, y`` is used.
+
+        Returns
+        -------
+        self
+        """
+        self._check_lm_params()
+        X, y = validate_data(self, X, y, multi_output=True, y_numeric=True, dtype=np.float64)
+        self._y_1d = y.ndim == 1
+        Y = y.reshape(len(y), -1)
+        Xv = Yv = None
+        if (X_val is None) != (y_val is None):
+            raise DataError("pass both X_val and y_val, or neither")
+        if X_val is not None:
+            Xv = validate_data(self, X_val, reset=False, dtype=np.float64)
+            Yv = np.asarray(y_val, dtype=np.float64).reshape(len(Xv), -1)
+            if Yv.shape[1] != Y.shape[1]:
+                raise DataError(f"y_val has {Yv.shape[1]} outputs but y has {Y.shape[1]}")
+        self._fit_network(X, Y, Xv, Yv)
+        return self
+
+    def predict(self, X: Any) -> np.ndarray:
+        """Predict in the units of ``y``; shape (n,) if ``y`` was 1-D, else (n, n_outputs)."""
+        check_is_fitted(self, "weights_")
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        Y = self._numpy_net()(X)
+        return Y[:, 0] if getattr(self, "_y_1d", True) and Y.shape[1] == 1 else Y
+
+    def export_numpy(self, fold_normalization: bool = False) -> NumpyMLP:
+        """The fitted network as :class:`NumpyMLP` (plain arrays + normalisation)."""
+        check_is_fitted(self, "weights_")
+        net = self._numpy_net()
+        return net.folded() if fold_normalization else net
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``config.json`` (parameters, normalisation, layer shapes) and ``weights.npz`` to ``path``."""
+        names = getattr(self, "feature_names_in_", None)
+        return self._save_common(
+            path,
+            {
+                "n_features_in": int(self.n_features_in_),
+                "feature_names_in": list(names) if names is not None else None,
+                "y_1d": bool(getattr(self, "_y_1d", True)),
+            },
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> LMMLPRegressor:
+        """Read a model written by :meth:`save` (no pickle)."""
+        est, cfg = cls._load_common(path)
+        est.n_features_in_ = int(cfg["n_features_in"])
+        if cfg.get("feature_names_in"):
+            est.feature_names_in_ = np.asarray(cfg["feature_names_in"], dtype=object)
+        est._y_1d = bool(cfg.get("y_1d", True))
+        return est
+
+    def __sklearn_tags__(self):  # noqa: D105
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        return tags

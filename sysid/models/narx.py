@@ -1,0 +1,776 @@
+"""NARX networks: lagged regressors + an LM-trained MLP, with one-step and free-run prediction.
+
+A NARX model predicts ``y(t) = f(phi(t))`` from the regressor vector::
+
+    phi(t) = [ g_c(s_c(t - k * d)) for each channel c, for each lag k in lags[c] ]
+
+where ``s_c`` is an input or the output signal, ``g_c`` an optional transform (``"abs"``,
+``"sgn"``), ``d = lag_step`` the lag spacing in samples. A channel is a signal name (its
+transform then comes from ``transforms[name]``) or a derived name ``"abs(name)"`` /
+``"sgn(name)"``, so that e.g. ``xdot`` and ``|xdot|`` can both be regressors.
+
+Training is series-parallel (measured output lags, an ordinary regression on
+:func:`lagged_matrix`); prediction is one-step-ahead (measured output lags) or free-run
+(parallel: the model's own past predictions are fed back, seeded with the first measured
+samples). Regressors never straddle record boundaries.
+
+For closed-loop simulation the fitted network is available as plain numpy arrays
+(:meth:`NARXRegressor.numpy_weights`, :meth:`NARXRegressor.export_numpy`) and as a
+sample-by-sample evaluator with its own history buffers (:meth:`NARXRegressor.stepper`).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.utils.validation import check_is_fitted
+
+from sysid._errors import DataError
+from sysid.models.mlp import NumpyMLP, _act_np, _LMNetMixin
+from sysid.train.lm import LMState
+
+__all__ = [
+    "TRANSFORMS",
+    "NARXRegressor",
+    "NARXStepper",
+    "RegressorSpec",
+    "lagged_matrix",
+    "regressor_specs",
+]
+
+#: Transforms a regressor channel may apply to its signal.
+TRANSFORMS = ("abs", "sgn")
+_DERIVED = re.compile(r"^(abs|sgn)\((.+)\)$")
+
+Record = Mapping[str, Any]
+
+
+# --------------------------------------------------------------------------------------------
+# Regressor specification
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RegressorSpec:
+    """One regressor column: ``transform(signal[t - shift])``.
+
+    Attributes
+    ----------
+    channel : str
+        Key in ``lags`` (a signal name or ``"abs(name)"`` / ``"sgn(name)"``).
+    signal : str
+        Column of the record the value is read from.
+    transform : str or None
+        ``"abs"``, ``"sgn"`` or None.
+    lag : int
+        Lag in lag units.
+    shift : int
+        Lag in samples (``lag * lag_step``).
+    """
+
+    channel: str
+    signal: str
+    transform: str | None
+    lag: int
+    shift: int
+
+    @property
+    def name(self) -> str:
+        """Column name such as ``"abs(xdot)[t-2]"`` (``[t]`` for lag 0)."""
+        return f"{self.channel}[t]" if self.shift == 0 else f"{self.channel}[t-{self.shift}]"
+
+
+def _apply_transform(v: np.ndarray, tf: str | None) -> np.ndarray:
+    if tf == "abs":
+        return np.abs(v)
+    if tf == "sgn":
+        return np.sign(v)
+    return v
+
+
+def regressor_specs(
+    lags: Mapping[str, Sequence[int]],
+    transforms: Mapping[str, str | None] | None = None,
+    lag_step: int = 1,
+    *,
+    output: str | None = None,
+    order: Sequence[str] | None = None,
+) -> list[RegressorSpec]:
+    """Validate a lag specification and list its regressor columns in a fixed order.
+
+    Parameters
+    ----------
+    lags : mapping of str to sequence of int
+        Channel -> lags (non-negative integers, in lag units). Channels are signal names or
+        ``"abs(name)"`` / ``"sgn(name)"``.
+    transforms : mapping of str to {"abs", "sgn", None}, optional
+        Transform of a plain-named channel.
+    lag_step : int, default 1
+        Spacing ``d`` of the lags in samples: lag ``k`` reads sample ``t - k * d``.
+    output : str, optional
+        The output signal: channels reading it must have lags >= 1 (lag 0 would be the target).
+    order : sequence of str, optional
+        Signal names giving the column order (channels of the first signal first); default:
+        the order of ``lags``. Within a signal channels keep their ``lags`` order; lags ascend.
+
+    Returns
+    -------
+    list of RegressorSpec
+
+    Raises
+    ------
+    DataError
+        On a malformed specification; the message names the channel and the fix.
+    """
+    if not isinstance(lags, Mapping) or len(lags) == 0:
+        raise DataError(
+            f"lags must be a non-empty dict name -> list of int lags, got {lags!r}; "
+            "e.g. lags={'u': [0, 1, 2], 'y': [1, 2]}"
+        )
+    if isinstance(lag_step, bool) or not isinstance(lag_step, int | np.integer) or lag_step < 1:
+        raise DataError(f"lag_step must be an integer >= 1 (samples between lags), got {lag_step!r}")
+    transforms = dict(transforms or {})
+    for name, tf in transforms.items():
+        if tf not in (*TRANSFORMS, None):
+            raise DataError(f"transforms[{name!r}] = {tf!r} is not supported; use 'abs', 'sgn' or None")
+        if name not in lags:
+            raise DataError(
+                f"transforms names {name!r}, which has no entry in lags; add lags[{name!r}] or drop the transform"
+            )
+    chans: list[tuple[str, str, str | None, list[int]]] = []
+    for ch, ls in lags.items():
+        if not isinstance(ch, str) or not ch:
+            raise DataError(f"lags keys must be non-empty signal names, got {ch!r}")
+        m = _DERIVED.match(ch)
+        if m:
+            if transforms.get(ch) is not None:
+                raise DataError(f"channel {ch!r} already has a transform in its name; remove transforms[{ch!r}]")
+            tf, sig = m.group(1), m.group(2)
+        else:
+            tf, sig = transforms.get(ch), ch
+        if isinstance(ls, int | np.integer) and not isinstance(ls, bool):
+            ls = [ls]
+        if isinstance(ls, str) or not isinstance(ls, Sequence | np.ndarray):
+            raise DataError(f"lags[{ch!r}] must be a list of integers, got {ls!r}; e.g. lags[{ch!r}] = [1, 2]")
+        ks: list[int] = []
+        for k in ls:
+            if isinstance(k, bool) or not isinstance(k, int | np.integer):
+                raise DataError(f"lags[{ch!r}] contains {k!r}; lags must be integers (e.g. [0, 1, 2])")
+            if k < 0:
+                raise DataError(f"lags[{ch!r}] contains {k}; lags must be >= 0 (k means sample t - k*lag_step)")
+            ks.append(int(k))
+        if not ks:
+            raise DataError(f"lags[{ch!r}] is empty; give at least one lag or remove the entry")
+        if len(set(ks)) != len(ks):
+            raise DataError(f"lags[{ch!r}] = {list(ls)} has duplicate lags; list each lag once")
+        if output is not None and sig == output and min(ks) < 1:
+            raise DataError(
+                f"lags[{ch!r}] contains lag 0 of the output {output!r}; output feedback lags must be >= 1 "
+                f"(lag 0 is the value being predicted)"
+            )
+        chans.append((ch, sig, tf, sorted(ks)))
+    if order is not None:
+        rank = {s: i for i, s in enumerate(order)}
+        chans.sort(key=lambda c: rank.get(c[1], len(rank)))  # stable: keeps lags order within a signal
+    return [
+        RegressorSpec(channel=ch, signal=sig, transform=tf, lag=k, shift=k * int(lag_step))
+        for ch, sig, tf, ks in chans
+        for k in ks
+    ]
+
+
+# --------------------------------------------------------------------------------------------
+# Records and the regressor matrix
+# --------------------------------------------------------------------------------------------
+def _is_record(obj: Any) -> bool:
+    return isinstance(obj, Mapping) or hasattr(obj, "columns")
+
+
+def _as_records(records: Any, what: str = "records") -> tuple[list[Any], bool]:
+    """Return (list of records, given_as_single_record)."""
+    if _is_record(records):
+        return [records], True
+    if isinstance(records, list | tuple):
+        if not records:
+            raise DataError(f"{what} is empty; pass a list of records (dicts or DataFrames of 1-D arrays)")
+        for i, r in enumerate(records):
+            if not _is_record(r):
+                raise DataError(
+                    f"{what}[{i}] is a {type(r).__name__}; each record must be a dict or DataFrame "
+                    "mapping column names to 1-D arrays"
+                )
+        return list(records), False
+    raise DataError(
+        f"{what} must be a record (dict / DataFrame of 1-D arrays) or a list of records, got {type(records).__name__}"
+    )
+
+
+def _columns(rec: Any) -> list[str]:
+    return [str(c) for c in (rec.columns if hasattr(rec, "columns") else rec.keys())]
+
+
+def _get_signal(rec: Any, name: str, idx: int, *, allow_nan_after: int | None = None) -> np.ndarray:
+    cols = _columns(rec)
+    if name not in cols:
+        raise DataError(
+            f"record {idx} has no column {name!r} (columns: {cols}); add it, or remove {name!r} from the inputs/lags"
+        )
+    v = rec[name]
+    v = v.to_numpy(dtype=np.float64) if hasattr(v, "to_numpy") else np.asarray(v, dtype=np.float64)
+    if v.ndim != 1:
+        raise DataError(f"record {idx}, column {name!r} must be 1-D, got shape {v.shape}")
+    check = v if allow_nan_after is None else v[:allow_nan_after]
+    bad = ~np.isfinite(check)
+    if bad.any():
+        raise DataError(
+            f"record {idx}, column {name!r} has NaN/inf at sample {int(np.argmax(bad))}; "
+            "interpolate or split the record there"
+        )
+    return v
+
+
+def _record_signals(
+    rec: Any, signals: Sequence[str], idx: int, nan_ok: Mapping[str, int] | None = None
+) -> tuple[dict[str, np.ndarray], int]:
+    out: dict[str, np.ndarray] = {}
+    T = None
+    for s in signals:
+        v = _get_signal(rec, s, idx, allow_nan_after=(nan_ok or {}).get(s))
+        if T is None:
+            T = v.size
+        elif v.size != T:
+            raise DataError(
+                f"record {idx}: column {s!r} has {v.size} samples but {signals[0]!r} has {T}; "
+                "all columns of a record must have the same length"
+            )
+        out[s] = v
+    return out, int(T or 0)
+
+
+def _build_phi(sig: Mapping[str, np.ndarray], specs: Sequence[RegressorSpec], T: int, m: int) -> np.ndarray:
+    n = max(T - m, 0)
+    Phi = np.empty((n, len(specs)))
+    for j, sp in enumerate(specs):
+        Phi[:, j] = _apply_transform(sig[sp.signal][m - sp.shift : T - sp.shift], sp.transform)
+    return Phi
+
+
+def lagged_matrix(
+    record: Record,
+    lags: Mapping[str, Sequence[int]],
+    *,
+    output: str | None = None,
+    transforms: Mapping[str, str | None] | None = None,
+    lag_step: int = 1,
+    order: Sequence[str] | None = None,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Regressor matrix of one record.
+
+    Parameters
+    ----------
+    record : dict or pandas.DataFrame
+        Column name -> 1-D array (all the same length ``T``).
+    lags, transforms, lag_step, order
+        As in :func:`regressor_specs`.
+    output : str, optional
+        Output signal: returned as the target, and its channels must have lags >= 1.
+
+    Returns
+    -------
+    Phi : numpy.ndarray, shape (T - max_shift, n_regressors)
+        Row ``i`` is ``phi(t)`` for ``t = max_shift + i``; columns in :func:`regressor_specs`
+        order.
+    target : numpy.ndarray or None, shape (T - max_shift,)
+        ``output[t]`` (None without ``output``).
+    t : numpy.ndarray of int, shape (T - max_shift,)
+        Sample index of each row.
+    """
+    specs = regressor_specs(lags, transforms, lag_step, output=output, order=order)
+    m = max(sp.shift for sp in specs)
+    signals = list(dict.fromkeys([*(sp.signal for sp in specs), *([output] if output else [])]))
+    sig, T = _record_signals(record, signals, 0)
+    Phi = _build_phi(sig, specs, T, m)
+    target = sig[output][m:T].copy() if output else None
+    return Phi, target, np.arange(m, max(T, m), dtype=np.int64)
+
+
+# --------------------------------------------------------------------------------------------
+# Estimator
+# --------------------------------------------------------------------------------------------
+class NARXRegressor(_LMNetMixin, RegressorMixin, BaseEstimator):
+    """Nonlinear ARX model: lagged (optionally transformed) regressors into an LM-trained MLP.
+
+    Parameters
+    ----------
+    inputs : sequence of str
+        Names of the exogenous input signals.
+    output : str
+        Name of the output signal.
+    lags : dict of str to list of int
+        Channel -> lags in lag units (see module docstring). Input lags may include 0; the
+        output's (feedback) lags must be >= 1. Every input needs at least one channel.
+    transforms : dict of str to {"abs", "sgn", None}, optional
+        Transform of a plain-named channel, e.g. ``{"xdot": "abs"}`` makes that channel
+        ``|xdot|``. Use ``"abs(xdot)"`` as a lags key to have both ``xdot`` and ``|xdot|``.
+    lag_step : int, default 1
+        Spacing ``d`` of lags in samples: lag ``k`` is sample ``t - k * d``.
+    hidden, activation, mu, mu_dec, mu_inc, mu_max, min_grad, epochs, goal, max_fail,
+    val_fraction, regularization, l2, marquardt_scaling, normalize, init, seed, device, dtype,
+    callback, chunk_size, num_threads
+        As in :class:`sysid.models.mlp.LMMLPRegressor`. Without ``val_records`` the last
+        ``val_fraction`` of the stacked regressor rows (the end of the last record(s)) is the
+        validation block.
+    clip : (float, float), optional
+        Bounds applied to every prediction (and to fed-back predictions in free run), e.g.
+        ``(0, i_max)`` for an inverse damper model giving a coil current in A.
+    units : dict of str to str, optional
+        Physical unit of each signal (e.g. ``{"f": "N", "i": "A"}``); stored with the model.
+
+    Attributes
+    ----------
+    regressors_ : list of RegressorSpec
+    feature_names_ : list of str
+    max_shift_ : int
+        Largest lag in samples; predictions start at sample ``max_shift_`` of each record.
+    weights_, x_shift_, x_scale_, y_shift_, y_scale_, result_, n_features_in_
+        As in :class:`sysid.models.mlp.LMMLPRegressor`.
+    """
+
+    def __init__(
+        self,
+        inputs: Sequence[str] = (),
+        output: str = "y",
+        lags: Mapping[str, Sequence[int]] | None = None,
+        transforms: Mapping[str, str | None] | None = None,
+        lag_step: int = 1,
+        hidden: int | Sequence[int] = (10,),
+        activation: str = "tanh",
+        mu: float = 1e-3,
+        mu_dec: float = 0.1,
+        mu_inc: float = 10.0,
+        mu_max: float = 1e10,
+        min_grad: float = 1e-7,
+        epochs: int = 1000,
+        goal: float = 0.0,
+        max_fail: int | None = 6,
+        val_fraction: float = 0.15,
+        regularization: str | None = None,
+        l2: float = 0.0,
+        marquardt_scaling: bool = False,
+        normalize: str | None = "minmax",
+        init: str = "nguyen-widrow",
+        clip: tuple[float, float] | None = None,
+        units: Mapping[str, str] | None = None,
+        seed: int | None = 0,
+        device: str = "cpu",
+        dtype: str = "float64",
+        callback: Callable[[LMState], bool | None] | None = None,
+        chunk_size: int | None = None,
+        num_threads: int | str | None = "auto",
+    ) -> None:
+        self.inputs = inputs
+        self.output = output
+        self.lags = lags
+        self.transforms = transforms
+        self.lag_step = lag_step
+        self.hidden = hidden
+        self.activation = activation
+        self.mu = mu
+        self.mu_dec = mu_dec
+        self.mu_inc = mu_inc
+        self.mu_max = mu_max
+        self.min_grad = min_grad
+        self.epochs = epochs
+        self.goal = goal
+        self.max_fail = max_fail
+        self.val_fraction = val_fraction
+        self.regularization = regularization
+        self.l2 = l2
+        self.marquardt_scaling = marquardt_scaling
+        self.normalize = normalize
+        self.init = init
+        self.clip = clip
+        self.units = units
+        self.seed = seed
+        self.device = device
+        self.dtype = dtype
+        self.callback = callback
+        self.chunk_size = chunk_size
+        self.num_threads = num_threads
+
+    # ---- specification
+    def _spec(self) -> list[RegressorSpec]:
+        if isinstance(self.inputs, str):
+            raise DataError(f"inputs must be a list of names, got the string {self.inputs!r}; use [{self.inputs!r}]")
+        inputs = list(self.inputs)
+        if len(set(inputs)) != len(inputs):
+            raise DataError(f"inputs {inputs} contain duplicates; list each signal once")
+        if not isinstance(self.output, str) or not self.output:
+            raise DataError(f"output must be a signal name, got {self.output!r}")
+        if self.output in inputs:
+            raise DataError(
+                f"{self.output!r} is both an input and the output; feed the output back through "
+                f"lags[{self.output!r}] instead"
+            )
+        if self.lags is None:
+            raise DataError("lags is required: e.g. lags={'u': [1, 2], 'y': [1, 2]}")
+        specs = regressor_specs(
+            self.lags, self.transforms, self.lag_step, output=self.output, order=[*inputs, self.output]
+        )
+        known = {*inputs, self.output}
+        for sp in specs:
+            if sp.signal not in known:
+                raise DataError(
+                    f"lags[{sp.channel!r}] reads signal {sp.signal!r}, which is neither an input {inputs} "
+                    f"nor the output {self.output!r}; add it to inputs or fix the name"
+                )
+        used = {sp.signal for sp in specs}
+        for name in inputs:
+            if name not in used:
+                raise DataError(
+                    f"input {name!r} has no entry in lags; give it lags (e.g. lags[{name!r}] = [0, 1]) "
+                    "or remove it from inputs"
+                )
+        if self.clip is not None:
+            try:
+                lo, hi = (float(c) for c in self.clip)
+            except (TypeError, ValueError):
+                raise DataError(f"clip must be (min, max), got {self.clip!r}") from None
+            if not lo < hi:
+                raise DataError(f"clip must satisfy min < max, got {self.clip!r}")
+        if self.units is not None:
+            for name in self.units:
+                if name not in known:
+                    raise DataError(f"units names {name!r}, which is neither an input nor the output")
+        return specs
+
+    def _clip(self) -> tuple[float, float] | None:
+        return None if self.clip is None else (float(self.clip[0]), float(self.clip[1]))
+
+    def _signals(self, specs: Sequence[RegressorSpec]) -> list[str]:
+        return list(dict.fromkeys(sp.signal for sp in specs))
+
+    def _stack(self, records: Any, what: str) -> tuple[np.ndarray, np.ndarray]:
+        recs, _ = _as_records(records, what)
+        specs, m = self.regressors_, self.max_shift_
+        signals = list(dict.fromkeys([*self._signals(specs), self.output]))
+        Phis, Ys = [], []
+        for i, rec in enumerate(recs):
+            sig, T = _record_signals(rec, signals, i)
+            Phis.append(_build_phi(sig, specs, T, m))
+            Ys.append(sig[self.output][m:T] if T > m else np.empty(0))
+        Phi = np.concatenate(Phis, axis=0)
+        Y = np.concatenate(Ys)[:, None]
+        if Phi.shape[0] == 0:
+            raise DataError(
+                f"{what}: no record is longer than the largest lag ({m} samples); pass longer records or shorter lags"
+            )
+        return Phi, Y
+
+    # ---- fitting
+    def fit(self, records: Any, y: Any = None, val_records: Any = None) -> NARXRegressor:
+        """Fit by series-parallel LM training.
+
+        Parameters
+        ----------
+        records : dict, DataFrame or list of them
+            Each record maps the input and output names to equally long 1-D arrays.
+        y : None
+            Unused (the output is a column of each record); present for scikit-learn.
+        val_records : record or list of records, optional
+            Validation records for early stopping (else the last ``val_fraction`` of the rows).
+
+        Returns
+        -------
+        self
+        """
+        if y is not None:
+            raise DataError(f"y must be None: the output {self.output!r} is read from each record")
+        self._check_lm_params()
+        self.regressors_ = self._spec()
+        self.max_shift_ = max(sp.shift for sp in self.regressors_)
+        self.feature_names_ = [sp.name for sp in self.regressors_]
+        Phi, Y = self._stack(records, "records")
+        Phiv = Yv = None
+        if val_records is not None:
+            Phiv, Yv = self._stack(val_records, "val_records")
+        self.n_features_in_ = Phi.shape[1]
+        self._fit_network(Phi, Y, Phiv, Yv)
+        return self
+
+    # ---- prediction
+    def predict_numpy(self, Phi: np.ndarray) -> np.ndarray:
+        """Evaluate the network on a regressor matrix (physical units, clipped), shape (n,)."""
+        check_is_fitted(self, "weights_")
+        Phi = np.asarray(Phi, dtype=np.float64)
+        if Phi.ndim != 2 or Phi.shape[1] != len(self.regressors_):
+            raise DataError(
+                f"Phi must have shape (n, {len(self.regressors_)}) with columns {self.feature_names_}, got {Phi.shape}"
+            )
+        return self._numpy_net(self._clip())(Phi)[:, 0]
+
+    def predict(self, records: Any, mode: str = "one-step") -> np.ndarray | list[np.ndarray]:
+        """Predict the output of each record.
+
+        Parameters
+        ----------
+        records : dict, DataFrame or list of them
+            Inputs (all samples) and, for output feedback, the output: one-step mode reads all
+            of it, free-run mode only the first ``max_shift_`` samples (the seed; later values
+            may be NaN or anything).
+        mode : {"one-step", "free-run"}
+            ``"one-step"``: measured past outputs in the regressors (series-parallel).
+            ``"free-run"``: the model's own past predictions (parallel / simulation).
+
+        Returns
+        -------
+        numpy.ndarray or list of numpy.ndarray
+            Per record an array of its length, NaN for the first ``max_shift_`` samples (no
+            complete regressor there). A single record gives a single array.
+        """
+        check_is_fitted(self, "weights_")
+        if mode not in ("one-step", "free-run"):
+            raise DataError(f"mode must be 'one-step' or 'free-run', got {mode!r}")
+        recs, single = _as_records(records)
+        out = [self._predict_one(rec, i, mode) for i, rec in enumerate(recs)]
+        return out[0] if single else out
+
+    def _has_feedback(self) -> bool:
+        return any(sp.signal == self.output for sp in self.regressors_)
+
+    def _predict_one(self, rec: Any, idx: int, mode: str) -> np.ndarray:
+        specs, m = self.regressors_, self.max_shift_
+        fb = self._has_feedback()
+        signals = self._signals(specs)
+        nan_ok = {self.output: m} if (mode == "free-run" and fb) else None
+        sig, T = _record_signals(rec, signals, idx, nan_ok=nan_ok)
+        yhat = np.full(T, np.nan)
+        if T <= m:
+            return yhat
+        if mode == "one-step" or not fb:
+            yhat[m:] = self._numpy_net(self._clip())(_build_phi(sig, specs, T, m))[:, 0]
+            return yhat
+        return self._free_run(sig, T)
+
+    def _free_run(self, sig: Mapping[str, np.ndarray], T: int) -> np.ndarray:
+        specs, m = self.regressors_, self.max_shift_
+        net = self._numpy_net(self._clip())
+        exo = [j for j, sp in enumerate(specs) if sp.signal != self.output]
+        fbj = [j for j, sp in enumerate(specs) if sp.signal == self.output]
+        W1, b1 = net.layers[0]
+        if exo:
+            Z = (_build_phi(sig, [specs[j] for j in exo], T, m) - net.x_shift[exo]) * net.x_scale[exo]
+            A = Z @ W1[:, exo].T + b1
+        else:
+            A = np.broadcast_to(b1, (T - m, b1.size))
+        W1f = np.ascontiguousarray(W1[:, fbj])
+        shifts = np.array([specs[j].shift for j in fbj])
+        absm = np.array([specs[j].transform == "abs" for j in fbj])
+        sgnm = np.array([specs[j].transform == "sgn" for j in fbj])
+        any_abs, any_sgn = bool(absm.any()), bool(sgnm.any())
+        xs, xsc = net.x_shift[fbj], net.x_scale[fbj]
+        rest = net.layers[1:]
+        act = net.activation
+        ys, ysc = float(net.y_shift[0]), float(net.y_scale[0])
+        clip = self._clip()
+        yh = np.empty(T)
+        yh[:m] = sig[self.output][:m]
+        n_rest = len(rest)
+        for t in range(m, T):
+            v = yh[t - shifts]
+            if any_abs:
+                v[absm] = np.abs(v[absm])
+            if any_sgn:
+                v[sgnm] = np.sign(v[sgnm])
+            a = A[t - m] + W1f @ ((v - xs) * xsc)
+            if n_rest:
+                a = _act_np(a, act)
+                for i, (W, b) in enumerate(rest):
+                    a = W @ a + b
+                    if i < n_rest - 1:
+                        a = _act_np(a, act)
+            val = float(a[0]) / ysc + ys
+            if clip is not None:
+                val = min(max(val, clip[0]), clip[1])
+            yh[t] = val
+        out = np.full(T, np.nan)
+        out[m:] = yh[m:]
+        return out
+
+    def score(self, records: Any, y: Any = None, mode: str = "one-step") -> float:
+        """Coefficient of determination R^2 over all predicted samples of all records."""
+        preds = self.predict(records, mode=mode)
+        recs, single = _as_records(records)
+        preds = [preds] if single else preds
+        yt, yp = [], []
+        for i, (rec, p) in enumerate(zip(recs, preds, strict=True)):
+            meas = _get_signal(rec, self.output, i)
+            ok = np.isfinite(p)
+            yt.append(meas[ok])
+            yp.append(p[ok])
+        a, b = np.concatenate(yt), np.concatenate(yp)
+        ss_res = float(((a - b) ** 2).sum())
+        ss_tot = float(((a - a.mean()) ** 2).sum())
+        return 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
+
+    # ---- export for simulation
+    def export_numpy(self, fold_normalization: bool = False) -> NumpyMLP:
+        """The network as :class:`NumpyMLP` (with ``clip``); inputs are regressor rows."""
+        check_is_fitted(self, "weights_")
+        net = self._numpy_net(self._clip())
+        return net.folded() if fold_normalization else net
+
+    def numpy_weights(self) -> dict[str, Any]:
+        """Everything a simulator needs to evaluate the model sample by sample, as plain data.
+
+        Returns
+        -------
+        dict
+            ``layers`` (list of ``(W, b)`` numpy arrays, ``W`` of shape (n_out, n_in)),
+            ``activation`` (hidden layers; the output layer is linear), ``x_shift``,
+            ``x_scale`` (regressor normalisation ``z = (phi - x_shift) * x_scale``),
+            ``y_shift``, ``y_scale`` (``y = net(z) / y_scale + y_shift``), ``clip``,
+            ``regressors`` (list of dicts: channel, signal, transform, lag, shift),
+            ``feature_names``, ``max_shift``, ``lag_step``, ``inputs``, ``output``, ``units``.
+        """
+        check_is_fitted(self, "weights_")
+        return {
+            "layers": [(W.copy(), b.copy()) for W, b in self.weights_],
+            "activation": self.activation,
+            "x_shift": self.x_shift_.copy(),
+            "x_scale": self.x_scale_.copy(),
+            "y_shift": self.y_shift_.copy(),
+            "y_scale": self.y_scale_.copy(),
+            "clip": self._clip(),
+            "regressors": [sp.__dict__.copy() for sp in self.regressors_],
+            "feature_names": list(self.feature_names_),
+            "max_shift": int(self.max_shift_),
+            "lag_step": int(self.lag_step),
+            "inputs": list(self.inputs),
+            "output": self.output,
+            "units": dict(self.units or {}),
+        }
+
+    def stepper(self, history: Mapping[str, Sequence[float]] | None = None) -> NARXStepper:
+        """A sample-by-sample evaluator for closed-loop simulation (see :class:`NARXStepper`)."""
+        check_is_fitted(self, "weights_")
+        return NARXStepper(self, history)
+
+    # ---- storage
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``config.json`` (parameters, lags, units, normalisation, shapes) and ``weights.npz``."""
+        return self._save_common(
+            path,
+            {
+                "feature_names": list(self.feature_names_),
+                "max_shift": int(self.max_shift_),
+                "n_features_in": int(self.n_features_in_),
+            },
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> NARXRegressor:
+        """Read a model written by :meth:`save` (no pickle)."""
+        est, cfg = cls._load_common(path)
+        if est.clip is not None:
+            est.clip = tuple(est.clip)
+        est.inputs = list(est.inputs)
+        est.regressors_ = est._spec()
+        est.max_shift_ = max(sp.shift for sp in est.regressors_)
+        est.feature_names_ = [sp.name for sp in est.regressors_]
+        est.n_features_in_ = int(cfg["n_features_in"])
+        if est.feature_names_ != cfg.get("feature_names"):
+            raise DataError(f"{path}: stored feature names do not match the stored lags; the file was edited")
+        return est
+
+
+class NARXStepper:
+    """Evaluate a fitted :class:`NARXRegressor` one sample at a time (e.g. inside a 1 kHz loop).
+
+    The stepper keeps ring buffers of the last ``max_shift + 1`` samples of every signal it
+    reads and feeds its own outputs back. At each call of :meth:`step` pass the *current*
+    input values (sample ``t``); it returns the prediction ``y(t)``.
+
+    Parameters
+    ----------
+    model : NARXRegressor
+        A fitted model.
+    history : dict of str to sequence of float, optional
+        Past samples (oldest first, the last one is ``t - 1``) per signal, e.g. measured
+        initial outputs; missing or short histories are padded with zeros.
+    """
+
+    def __init__(self, model: NARXRegressor, history: Mapping[str, Sequence[float]] | None = None) -> None:
+        self.net = model.export_numpy(fold_normalization=True)
+        self.output = model.output
+        self.inputs = list(model.inputs)
+        specs = model.regressors_
+        self.signals = list(dict.fromkeys([*self.inputs, self.output]))
+        row = {s: i for i, s in enumerate(self.signals)}
+        self.depth = model.max_shift_ + 1
+        self._rows = np.array([row[sp.signal] for sp in specs], dtype=np.intp)
+        self._shifts = np.array([sp.shift for sp in specs], dtype=np.intp)
+        self._abs = np.array([sp.transform == "abs" for sp in specs])
+        self._sgn = np.array([sp.transform == "sgn" for sp in specs])
+        self._any_abs, self._any_sgn = bool(self._abs.any()), bool(self._sgn.any())
+        self._in_rows = np.array([row[s] for s in self.inputs], dtype=np.intp)
+        self._out_row = row[self.output]
+        self._layers = self.net.layers
+        self._act = self.net.activation
+        self.reset(history)
+
+    def reset(self, history: Mapping[str, Sequence[float]] | None = None) -> None:
+        """Clear the buffers (zeros), then load ``history`` as in the constructor."""
+        self._buf = np.zeros((len(self.signals), self.depth))
+        self._pos = 0
+        for name, vals in (history or {}).items():
+            if name not in self.signals:
+                raise DataError(f"history names {name!r}, which is not one of {self.signals}")
+            v = np.asarray(vals, dtype=np.float64)[-(self.depth - 1) :] if self.depth > 1 else np.empty(0)
+            for k, val in enumerate(v[::-1], start=1):  # most recent is t - 1
+                self._buf[self.signals.index(name), (self._pos - k) % self.depth] = val
+
+    def step(self, inputs: Mapping[str, float] | Sequence[float]) -> float:
+        """Advance one sample: take the current inputs, return the current output.
+
+        Parameters
+        ----------
+        inputs : dict of str to float, or sequence of float in ``model.inputs`` order
+
+        Returns
+        -------
+        float
+            ``y(t)`` in output units (clipped if the model has ``clip``).
+        """
+        buf, pos = self._buf, self._pos
+        if isinstance(inputs, Mapping):
+            try:
+                vals = [inputs[s] for s in self.inputs]
+            except KeyError as exc:
+                raise DataError(f"step() needs values for all inputs {self.inputs}; missing {exc}") from None
+        else:
+            vals = inputs
+        buf[self._in_rows, pos] = vals
+        phi = buf[self._rows, (pos - self._shifts) % self.depth]
+        if self._any_abs:
+            phi[self._abs] = np.abs(phi[self._abs])
+        if self._any_sgn:
+            phi[self._sgn] = np.sign(phi[self._sgn])
+        a = phi
+        last = len(self._layers) - 1
+        for i, (W, b) in enumerate(self._layers):
+            a = W @ a + b
+            if i < last:
+                a = _act_np(a, self._act)
+        y = float(a[0])
+        clip = self.net.clip
+        if clip is not None:
+            y = min(max(y, clip[0]), clip[1])
+        buf[self._out_row, pos] = y
+        self._pos = (pos + 1) % self.depth
+        return y
