@@ -21,15 +21,37 @@ FREQUENCIES = (0.5, 1.0, 1.5, 2.0, 2.5)
 CURRENTS = (0.0, 0.5, 1.0, 1.5, 2.0)
 
 
-def _hold_current(rng: np.random.Generator, n: int, dt: float, hold: tuple[float, float], i_max: float) -> np.ndarray:
-    """Piecewise-constant random current, levels U(0, i_max), hold times U(hold) [s]."""
+def _hold_current(rng: np.random.Generator, n: int, dt: float, hold: tuple[float, float], i_max: float,
+                  p_zero: float = 0.0) -> np.ndarray:
+    """Piecewise-constant random current, levels U(0, i_max) (0 with probability p_zero), holds U(hold) [s]."""
     out = np.empty(n)
     k = 0
     while k < n:
         m = max(1, int(round(rng.uniform(*hold) / dt)))
-        out[k : k + m] = rng.uniform(0.0, i_max)
+        level = rng.uniform(0.0, i_max)
+        if p_zero > 0 and rng.random() < p_zero:
+            level = 0.0
+        out[k : k + m] = level
         k += m
     return out
+
+
+def _random_walk_motion(rng: np.random.Generator, t: np.ndarray, n_comp: int = 4):
+    """Sum of slowly amplitude-modulated sinusoids, 0.5-1.6 Hz, 0.5-4 mm each (exact derivative)."""
+    x = np.zeros_like(t)
+    v = np.zeros_like(t)
+    for _ in range(n_comp):
+        f = rng.uniform(0.5, 1.6)
+        a = rng.uniform(0.5e-3, 4e-3)
+        ph = rng.uniform(0, 2 * np.pi)
+        fm = rng.uniform(0.02, 0.1)
+        pm = rng.uniform(0, 2 * np.pi)
+        w, wm = 2 * np.pi * f, 2 * np.pi * fm
+        env = 1.0 + 0.5 * np.sin(wm * t + pm)
+        denv = 0.5 * wm * np.cos(wm * t + pm)
+        x += a * env * np.sin(w * t + ph)
+        v += a * (denv * np.sin(w * t + ph) + env * w * np.cos(w * t + ph))
+    return x, v
 
 
 def _multisine(rng: np.random.Generator, t: np.ndarray, band: tuple[float, float], peak: float, n_tones: int = 40):
@@ -60,11 +82,12 @@ def rotary_records(seed: int = ROTARY_SEED) -> list[tuple[DamperRecord, str]]:
     dt = 1.0 / FS
     out: list[tuple[DamperRecord, str]] = []
 
-    def make(t, x, v, i, name, split, meta):
+    def make(t, x, v, i, name, split, meta, rng_=None):
+        g = rng if rng_ is None else rng_
         f = model.force(dt, x, v, i)
-        xn = x + rng.normal(0, NOISE["x"], x.size)
-        vn = v + rng.normal(0, NOISE["v"], v.size)
-        fn = f + rng.normal(0, NOISE["f"], f.size)
+        xn = x + g.normal(0, NOISE["x"], x.size)
+        vn = v + g.normal(0, NOISE["v"], v.size)
+        fn = f + g.normal(0, NOISE["f"], f.size)
         m = dict(
             meta,
             units={"t": "s", "x": "m", "v": "m/s", "f": "N", "i": "A"},
@@ -91,6 +114,16 @@ def rotary_records(seed: int = ROTARY_SEED) -> list[tuple[DamperRecord, str]]:
         i = _hold_current(rng, t.size, dt, (0.1, 0.4), 2.0)
         make(t, x, v, i, f"harm_A{a * 1e3:g}mm_f{fr:g}Hz_irandom{j}", "train",
              {"excitation": "harmonic, random current", "amplitude": a, "frequency": fr, "current": "random"})
+    # random motion with a fast random current: excites the current dynamics within a cycle, as an inverse
+    # model used for semi-active control needs (its own stream, so the records above stay bit-identical)
+    rng2 = np.random.default_rng([seed, 2])
+    for j in range(8):
+        t = np.arange(int(20 * FS)) * dt
+        x, v = _random_walk_motion(rng2, t)
+        i = _hold_current(rng2, t.size, dt, (0.02, 0.3), 2.0, p_zero=0.2)
+        make(t, x, v, i, f"randmotion_{j}", "train",
+             {"excitation": "random motion 0.5-1.6 Hz, fast random current", "amplitude": float(np.max(np.abs(x))),
+              "frequency": None, "current": "random"}, rng_=rng2)
     for j in range(3):
         t = np.arange(int(20 * FS)) * dt
         x, v = _multisine(rng, t, (0.2, 3.0), peak=10e-3)

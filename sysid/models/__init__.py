@@ -1,5 +1,17 @@
 """Models: Bouc-Wen damper simulators, the F+NS reference law, LM-trained MLP and NARX regressors."""
 
 from sysid.models.bouc_wen import ClassicBoucWen, DamperResponse, SpencerBoucWen, simulate_batch
+from sysid.models.mlp import LMMLPRegressor, NumpyMLP
+from sysid.models.narx import NARXRegressor, NARXStepper, lagged_matrix
 
-__all__ = ["ClassicBoucWen", "DamperResponse", "SpencerBoucWen", "simulate_batch"]
+__all__ = [
+    "ClassicBoucWen",
+    "DamperResponse",
+    "LMMLPRegressor",
+    "NARXRegressor",
+    "NARXStepper",
+    "NumpyMLP",
+    "SpencerBoucWen",
+    "lagged_matrix",
+    "simulate_batch",
+]

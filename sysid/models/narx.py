@@ -330,6 +330,10 @@ class NARXRegressor(_LMNetMixin, RegressorMixin, BaseEstimator):
         ``(0, i_max)`` for an inverse damper model giving a coil current in A.
     units : dict of str to str, optional
         Physical unit of each signal (e.g. ``{"f": "N", "i": "A"}``); stored with the model.
+    sample_stride : int, default 1
+        Train on every ``sample_stride``-th regressor row (after the lagged matrix is built, so lags
+        still count samples). Records sampled at 1 kHz are highly redundant; a stride of 4 cuts the
+        training cost about 4x with no loss of information at the motion's frequencies.
 
     Attributes
     ----------
@@ -366,6 +370,7 @@ class NARXRegressor(_LMNetMixin, RegressorMixin, BaseEstimator):
         init: str = "nguyen-widrow",
         clip: tuple[float, float] | None = None,
         units: Mapping[str, str] | None = None,
+        sample_stride: int = 1,
         seed: int | None = 0,
         device: str = "cpu",
         dtype: str = "float64",
@@ -396,6 +401,7 @@ class NARXRegressor(_LMNetMixin, RegressorMixin, BaseEstimator):
         self.init = init
         self.clip = clip
         self.units = units
+        self.sample_stride = sample_stride
         self.seed = seed
         self.device = device
         self.dtype = dtype
@@ -496,6 +502,11 @@ class NARXRegressor(_LMNetMixin, RegressorMixin, BaseEstimator):
         self.max_shift_ = max(sp.shift for sp in self.regressors_)
         self.feature_names_ = [sp.name for sp in self.regressors_]
         Phi, Y = self._stack(records, "records")
+        stride = int(self.sample_stride)
+        if stride < 1:
+            raise DataError(f"sample_stride must be >= 1, got {self.sample_stride}")
+        if stride > 1:
+            Phi, Y = Phi[::stride], Y[::stride]
         Phiv = Yv = None
         if val_records is not None:
             Phiv, Yv = self._stack(val_records, "val_records")

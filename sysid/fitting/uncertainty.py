@@ -1,0 +1,184 @@
+"""Standard errors and correlations of a least-squares fit from the Jacobian at the optimum.
+
+Covariance
+----------
+The weighted residuals of record r are ``e_r = w_r (fhat_r - f_r)`` with ``w_r = 1 / (sqrt(N_r) s_r)``.
+With per-record noise variance ``sigma_r^2`` the weighted residuals of record r have variance
+``w_r^2 sigma_r^2``, different from record to record, so the covariance of the estimate is the sandwich
+
+    cov = H^-1 (sum_r s2_r J_r^T J_r) H^-1,   H = J^T J,   s2_r = ||e_r||^2 / (N_r (1 - p / N))
+
+(``J_r``: the rows of the weighted Jacobian of record r). When every record has the same weighted noise
+level this reduces to lmfit's ``s^2 (J^T J)^-1`` with ``s^2`` the residual variance. Residuals of a damper
+model are autocorrelated in time (model error, not white noise), which makes these standard errors too
+small; ``stderr_autocorr`` inflates each record's ``s2_r`` by the AR(1) factor ``(1 + rho_r) / (1 - rho_r)``
+of its residuals (the effective number of independent samples).
+
+Identifiability
+---------------
+Parameters at a bound are held out (no standard error: "at lower bound"), like lmfit. On the rest the
+condition number of the column-normalised ``J^T J`` (scale free) and the correlation matrix are checked:
+``|corr| > 0.98`` or a condition number above ``1e10`` raises :class:`IdentifiabilityWarning` naming the
+parameters; an exactly singular matrix gives no standard errors and says which combination is unresolved.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["CORR_LIMIT", "COND_LIMIT", "IdentifiabilityWarning", "Uncertainty", "covariance"]
+
+CORR_LIMIT = 0.98
+COND_LIMIT = 1e10
+
+
+class IdentifiabilityWarning(UserWarning):
+    """The fit is near-singular: some parameters (or combinations) are not determined by the data."""
+
+
+@dataclass
+class Uncertainty:
+    """Uncertainty of the free parameters in optimiser coordinates.
+
+    Attributes
+    ----------
+    names : list of str
+        Free parameter names.
+    cov, cov_ac : ndarray (p, p)
+        Covariance (white-noise sandwich) and its autocorrelation-inflated version; NaN rows/columns for
+        parameters without an uncertainty.
+    corr : ndarray (p, p)
+        Correlation matrix (NaN where not computed).
+    condition : float
+        Condition number of the column-normalised ``J^T J`` of the parameters not at a bound.
+    notes : dict
+        name -> why no standard error was computed.
+    warnings : list of str
+        Identifiability problems found.
+    """
+
+    names: list[str]
+    cov: np.ndarray
+    cov_ac: np.ndarray
+    corr: np.ndarray
+    condition: float
+    notes: dict[str, str] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    rho: list[float] = field(default_factory=list)
+
+    def strongest(self, k: int = 8, threshold: float = 0.5) -> list[tuple[str, str, float]]:
+        """The ``k`` largest |correlations| above ``threshold`` as (name_i, name_j, corr)."""
+        out = []
+        p = len(self.names)
+        for i in range(p):
+            for j in range(i + 1, p):
+                c = self.corr[i, j]
+                if np.isfinite(c) and abs(c) >= threshold:
+                    out.append((self.names[i], self.names[j], float(c)))
+        return sorted(out, key=lambda t: -abs(t[2]))[:k]
+
+
+def _ar1(e: np.ndarray) -> float:
+    if e.size < 3:
+        return 0.0
+    d = float(e @ e)
+    return float(np.clip((e[1:] @ e[:-1]) / d, -0.99, 0.999)) if d > 0 else 0.0
+
+
+def covariance(J: np.ndarray, residuals: np.ndarray, groups: Sequence[slice], names: Sequence[str],
+               x: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, corr_limit: float = CORR_LIMIT,
+               cond_limit: float = COND_LIMIT, warn: bool = True) -> Uncertainty:
+    """Covariance of the free parameters from the weighted Jacobian at the optimum.
+
+    Parameters
+    ----------
+    J : ndarray (M, p)
+        Jacobian of the weighted residuals with respect to the optimiser coordinates.
+    residuals : ndarray (M,)
+        Weighted residuals at the optimum.
+    groups : sequence of slice
+        Rows of each record.
+    names : sequence of str
+    x, lo, hi : ndarray (p,)
+        Optimum and bounds (optimiser coordinates).
+    warn : bool
+        Emit :class:`IdentifiabilityWarning` for the problems found.
+    """
+    names = list(names)
+    p = len(names)
+    M = J.shape[0]
+    notes: dict[str, str] = {}
+    msgs: list[str] = []
+    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+    at_lo = np.abs(x - lo) <= 1e-6 * span
+    at_hi = np.abs(hi - x) <= 1e-6 * span
+    for k in range(p):
+        if at_lo[k] or at_hi[k]:
+            notes[names[k]] = f"at {'lower' if at_lo[k] else 'upper'} bound: no uncertainty (held at the bound)"
+    use = np.flatnonzero(~(at_lo | at_hi))
+    cov = np.full((p, p), np.nan)
+    cov_ac = np.full((p, p), np.nan)
+    corr = np.full((p, p), np.nan)
+    cond = float("nan")
+    rho = [_ar1(residuals[g]) for g in groups]
+    if use.size:
+        Ju = J[:, use]
+        norms = np.linalg.norm(Ju, axis=0)
+        zero = norms == 0
+        for k in use[zero]:
+            notes[names[k]] = "no effect on the force (zero Jacobian column): not identifiable from these records"
+            msgs.append(f"'{names[k]}' has no effect on the simulated force")
+        use = use[~zero]
+        Ju = J[:, use]
+        norms = norms[~zero]
+    if use.size:
+        Jn = Ju / norms
+        Hn = Jn.T @ Jn
+        sv = np.linalg.svd(Hn, compute_uv=False)
+        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+        if not np.isfinite(cond) or cond > 1e15:
+            w, V = np.linalg.eigh(Hn)
+            vec = V[:, 0]
+            big = np.argsort(-np.abs(vec))[:3]
+            combo = " ".join(f"{vec[b]:+.2f} {names[use[b]]}" for b in big if abs(vec[b]) > 0.05)
+            for k in use:
+                notes[names[k]] = "singular J^T J: the parameters are not separately identifiable"
+            msgs.append(f"singular Jacobian (condition number {cond:.3g}): the combination {combo} (in scaled "
+                        "coordinates) does not change the force; fix one of these parameters")
+        else:
+            Hinv = np.linalg.inv(Hn)
+            meat = np.zeros_like(Hn)
+            meat_ac = np.zeros_like(Hn)
+            dof = max(1.0 - use.size / max(M, 1), 1e-6)
+            for g, r in zip(groups, rho, strict=True):
+                e = residuals[g]
+                n = max(e.size, 1)
+                s2 = float(e @ e) / (n * dof)
+                Jg = Jn[g]
+                G = Jg.T @ Jg
+                meat += s2 * G
+                meat_ac += s2 * max((1 + r) / (1 - r), 1.0) * G
+            Cn = Hinv @ meat @ Hinv
+            Cn_ac = Hinv @ meat_ac @ Hinv
+            C = Cn / np.outer(norms, norms)
+            C_ac = Cn_ac / np.outer(norms, norms)
+            cov[np.ix_(use, use)] = C
+            cov_ac[np.ix_(use, use)] = C_ac
+            sd = np.sqrt(np.diag(C))
+            corr[np.ix_(use, use)] = C / np.outer(sd, sd)
+            if cond > cond_limit:
+                msgs.append(f"near-singular fit: condition number {cond:.3g} > {cond_limit:.0e}")
+            for a in range(use.size):
+                for b in range(a + 1, use.size):
+                    c = corr[use[a], use[b]]
+                    if abs(c) > corr_limit:
+                        msgs.append(f"'{names[use[a]]}' and '{names[use[b]]}' are correlated by {c:+.4f} "
+                                    f"(|corr| > {corr_limit}): the data hardly separate them")
+    if warn:
+        for m in msgs:
+            warnings.warn(m, IdentifiabilityWarning, stacklevel=3)
+    return Uncertainty(names, cov, cov_ac, corr, cond, notes, msgs, rho)
