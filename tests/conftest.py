@@ -61,3 +61,14 @@ def postgres_url():
     finally:
         subprocess.run(prefix + [pg_ctl, "-D", str(data), "-m", "fast", "-w", "stop"], capture_output=True, cwd=d)
         shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def quick_reports(tmp_path_factory):
+    """The main job run once with ``--quick`` into a temporary reports folder (shared by tests)."""
+    from sysid.fit import main
+
+    out = tmp_path_factory.mktemp("quick") / "reports"
+    rc = main(["pipeline", "--quick", "--out", str(out)])
+    assert rc == 0
+    return out

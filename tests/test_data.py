@@ -211,3 +211,15 @@ def test_raw_utfsm_text_loads_in_units():
     p = dataset_dir("utfsm_mts") / "raw" / "sinusoidal" / "10mm1Hz0A.txt"
     r = load_record(p, columns={"t": "0", "x": "1", "v": "2", "f": "3"}, units={"x": "mm", "v": "mm/s"}, current=0)
     assert 9e-3 < 0.5 * np.ptp(r.x) < 11e-3 and r.fs == pytest.approx(1000, rel=1e-6)
+
+
+def test_utfsm_raw_files_match_their_published_checksums():
+    from sysid._io import file_sha256
+    from sysid.datasets import dataset_dir
+
+    raw = dataset_dir("utfsm_mts") / "raw"
+    lines = (raw / "SHA256SUMS").read_text().split("\n")
+    sums = dict(reversed(ln.split("  ", 1)) for ln in lines if ln.strip())
+    assert len(sums) == 32
+    for name, h in sums.items():
+        assert file_sha256(raw / name) == h, name

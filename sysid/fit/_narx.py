@@ -66,7 +66,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ratios", default="0.8,0.9,1.0,1.1,1.2,1.3,1.4", help="training frequencies / f1")
     p.add_argument("--cycles", type=float, default=1.0, help="cycles per training record")
     p.add_argument("--lags", type=int, default=5, help="lags 0..L of x and xdot (paper: 5)")
-    p.add_argument("--lag-step", type=int, default=10, help="lag spacing in samples (paper: 1; see the card)")
+    p.add_argument("--lag-step", type=int, default=1, help="lag spacing in samples (paper: 1; see the card)")
+    p.add_argument("--stride", type=int, default=2, help="train on every k-th regressor row (default 2)")
     _common(p, "10,10")
     p.set_defaults(run=run_reference)
 
@@ -381,7 +382,8 @@ def run_reference(a: argparse.Namespace) -> int:
     lm = _lm_kwargs(a, "reference")
     hidden = lm.pop("hidden")
     model, train, stop = fit_reference(f1, amplitudes=amps, ratios=ratios, cycles=a.cycles, lags=a.lags,
-                                       lag_step=a.lag_step, hidden=hidden, seed=a.seed, **lm)
+                                       lag_step=a.lag_step, hidden=hidden, seed=a.seed,
+                                       sample_stride=getattr(a, "stride", 1), **lm)
     ver = verification_motion(f1)
     metrics, rows = {}, {}
     metrics["train"], rows["train"] = evaluate_reference(model, train)

@@ -4,6 +4,7 @@ Stages (each one a CLI command of its own, run in-process):
 
 1. ``bouc-wen-rotary_mr``  classic Bouc-Wen joint fit of the synthetic campaign (true parameters known)
 2. ``bouc-wen-utfsm_mts``  Spencer fit of the real UTFSM campaign, validated on the earthquake record
+   (and ``bouc-wen-utfsm_mts-per-current``: one Spencer model per current level)
 3. ``inverse-rotary_mr``   inverse damper network, chosen by a small embedded optuna search
 4. ``inverse-utfsm_mts``   inverse network of the real damper (force tracking through the stage-2 model)
 5. ``reference``           reference controller network (F+NS) for the reference frame
@@ -45,23 +46,29 @@ def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
     """The stage list of the main job (quick: small budgets, for tests and a first look)."""
     s = str(seed)
     bw_budget = ["--budget", "quick"] if quick else ["--budget", "default"]
-    tune = ["--trials", "4", "--epochs", "25"] if quick else ["--trials", "16", "--epochs", "150"]
-    ref_epochs = ["--epochs", "60"] if quick else ["--epochs", "400"]
-    inv_epochs = ["--epochs", "40"] if quick else ["--epochs", "300"]
+    tune = (["--trials", "3", "--epochs", "15", "--stride", "16"] if quick
+            else ["--trials", "12", "--epochs", "100", "--stride", "8"])
+    ref = ["--epochs", "30", "--stride", "4"] if quick else ["--epochs", "200", "--stride", "2"]
+    inv = ["--epochs", "20", "--stride", "8"] if quick else ["--epochs", "200", "--stride", "2"]
     return [
         Stage("bouc-wen-rotary_mr", "fit", ["bouc-wen", "--dataset", "rotary_mr", "--model", "classic",
                                             "--mode", "joint", *bw_budget, "--seed", s, "--quiet",
                                             "--out", str(out / "bouc-wen-rotary_mr")], data=["rotary_mr"]),
         Stage("bouc-wen-utfsm_mts", "fit", ["bouc-wen", "--dataset", "utfsm_mts", "--model", "spencer",
-                                            "--mode", "joint", *bw_budget, "--seed", s, "--quiet",
-                                            "--out", str(out / "bouc-wen-utfsm_mts")], data=["utfsm_mts"]),
-        Stage("inverse-rotary_mr", "fit", ["tune", "inverse", "--dataset", "rotary_mr", *tune, "--seed", s,
-                                           "--quiet", "--out", str(out / "inverse-rotary_mr")], data=["rotary_mr"]),
+                                            "--velocity", "central", "--mode", "joint", *bw_budget, "--seed", s,
+                                            "--quiet", "--out", str(out / "bouc-wen-utfsm_mts")], data=["utfsm_mts"]),
+        Stage("bouc-wen-utfsm_mts-per-current", "fit",
+              ["bouc-wen", "--dataset", "utfsm_mts", "--model", "spencer", "--velocity", "central", "--mode",
+               "per-current", *bw_budget, "--seed", s, "--quiet", "--out", str(out / "bouc-wen-utfsm_mts-per-current")],
+              data=["utfsm_mts"]),
+        Stage("inverse-rotary_mr", "fit", ["tune", "inverse", "--dataset", "rotary_mr", "--damper", "table1", *tune,
+                                           "--seed", s, "--quiet", "--out", str(out / "inverse-rotary_mr")],
+              data=["rotary_mr"]),
         Stage("inverse-utfsm_mts", "fit", ["inverse", "--dataset", "utfsm_mts", "--damper",
-                                           str(out / "bouc-wen-utfsm_mts"), *inv_epochs, "--seed", s, "--quiet",
+                                           str(out / "bouc-wen-utfsm_mts"), *inv, "--seed", s, "--quiet",
                                            "--out", str(out / "inverse-utfsm_mts")],
               needs=["bouc-wen-utfsm_mts"], data=["utfsm_mts"]),
-        Stage("reference", "fit", ["reference", *ref_epochs, "--seed", s, "--quiet", "--out", str(out / "reference")]),
+        Stage("reference", "fit", ["reference", *ref, "--seed", s, "--quiet", "--out", str(out / "reference")]),
         Stage("closed-loop", "evaluate", [*(["--quick"] if quick else []), "--seed", s,
                                           "--inverse", str(out / "inverse-rotary_mr" / "model"),
                                           "--reference", str(out / "reference"), "--out", str(out / "closed-loop")],
@@ -189,7 +196,7 @@ def write_index(out: Path, todo: list[Stage], *, quick: bool) -> None:
         cmd = f"`python -m sysid.{st.tool} {' '.join(st.argv[:4])} ...`"
         lines.append(f"| {st.name} | {f'[{st.name}/{card}]({st.name}/{card})' if card else 'not run'} | {cmd} |")
     lines += ["", "## Headline numbers", ""]
-    for name in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts"):
+    for name in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts", "bouc-wen-utfsm_mts-per-current"):
         c = _card(out, name)
         if c:
             m = c.get("metrics", {})
@@ -217,7 +224,7 @@ def write_index(out: Path, todo: list[Stage], *, quick: bool) -> None:
             sw = res.get("sweep", {}).get(k, {})
             rd = res.get("random", {}).get(k, {})
             lines.append(f"| {k} | {_f(1e3 * v['x5'])} | {_f(1e3 * sw.get('x5_peak', float('nan')))} | "
-                         f"{_f(1e3 * rd.get('x5', float('nan')))} |")
+                         f"{_f(1e3 * rd.get('x5_rms', float('nan')))} |")
         acc = res.get("acceptance", {})
         if acc:
             lines += ["", f"Acceptance: **{'all criteria pass' if acc.get('all_pass') else 'NOT all criteria pass'}**",

@@ -116,7 +116,7 @@ def _reference_setup(a: argparse.Namespace):
         from sysid.search.objectives import hidden_from, lm_from
 
         model, _, _ = fit_reference(f1, lags=p["lags"], lag_step=p["lag_step"], hidden=hidden_from(p), seed=seed,
-                                    epochs=epochs, callback=callback, **lm_from(p))
+                                    epochs=epochs, callback=callback, sample_stride=a.stride, **lm_from(p))
         return model
 
     def score(model) -> float:
@@ -243,7 +243,7 @@ def _write_best(a, best: dict[str, Any], hooks: dict[str, Any], summary: dict[st
         _narx.run_inverse(ns)
     elif a.kind == "reference":
         ns.f1, ns.amplitudes, ns.ratios, ns.cycles = a.f1, "1,2.5,4,6,8,10", "0.8,0.9,1.0,1.1,1.2,1.3,1.4", 1.0
-        ns.lags, ns.lag_step = best["lags"], best["lag_step"]
+        ns.lags, ns.lag_step, ns.stride = best["lags"], best["lag_step"], a.stride
         _narx.run_reference(ns)
     else:
         lags = a._narx_lags_of(best)

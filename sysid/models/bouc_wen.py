@@ -134,8 +134,9 @@ def _classic_kernel(p, dt, x, v, cur, z0, u0, rk_h, force, zout, uout):
         v0 = v[k]
         v1 = v[k + 1]
         vmax = max(abs(v0), abs(v1))
-        azn = abs(z) ** (n - 1.0) if n != 1.0 else 1.0
-        lam = (gam + bet) * n * max(azn, 1.0) * vmax + (0.0 if nofilter else eta)
+        # |z|^(n-1) bounded by its value at saturation (z never exceeds z_s once there)
+        azn = max(abs(z), (A / (gam + bet)) ** (1.0 / n) if gam + bet > 0 else 0.0) ** (n - 1.0) if n != 1.0 else 1.0
+        lam = (gam + bet) * n * azn * vmax + (0.0 if nofilter else eta)
         m = int(math.ceil(lam * dt / rk_h))
         if m < 1:
             m = 1
@@ -197,9 +198,9 @@ def _spencer_kernel(p, dt, x, v, cur, z0, u0, rk_h, force, zout, uout, yout):
         ik = cur[k]
         xa0, xa1 = x[k], x[k + 1]
         v0, v1 = v[k], v[k + 1]
-        azn = abs(z) ** (n - 1.0) if n != 1.0 else 1.0
+        azn = max(abs(z), (A / (gam + bet)) ** (1.0 / n) if gam + bet > 0 else 0.0) ** (n - 1.0) if n != 1.0 else 1.0
         vmax = max(abs(v0), abs(v1)) + abs(yd)
-        lam = (gam + bet) * n * max(azn, 1.0) * vmax + (A * abs(alpha) + k0) / (c0 + c1)
+        lam = (gam + bet) * n * azn * vmax + (A * abs(alpha) + k0) / (c0 + c1)
         if not nofilter:
             lam += eta
         m = int(math.ceil(lam * dt / rk_h))

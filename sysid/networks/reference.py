@@ -70,7 +70,7 @@ def verification_motion(f1: float, *, fs: float = 1000.0, seed: int = 1) -> dict
     return {"off-grid harmonic": harm, "amplitude-modulated": mod}
 
 
-def make_reference_model(*, lags: int = 5, lag_step: int = 10, hidden: Sequence[int] = (10, 10), seed: int = 0,
+def make_reference_model(*, lags: int = 5, lag_step: int = 1, hidden: Sequence[int] = (10, 10), seed: int = 0,
                          **lm: Any) -> NARXRegressor:
     """The reference network: ``x``, ``v`` at lags ``0..lags`` (spacing ``lag_step``) -> ``f_ref / g`` [m]."""
     return NARXRegressor(

@@ -38,6 +38,9 @@ SPACES: dict[str, dict[str, Any]] = {
 }
 
 
+_ACTIVATION_NAMES = {"sigmoid": "logistic"}
+
+
 def hidden_from(p: dict[str, Any]) -> tuple[int, ...]:
     """Hidden widths from trial parameters."""
     return (p["width1"],) if p["n_layers"] == 1 else (p["width1"], p["width2"])
@@ -46,7 +49,9 @@ def hidden_from(p: dict[str, Any]) -> tuple[int, ...]:
 def lm_from(p: dict[str, Any]) -> dict[str, Any]:
     """LM / network options from trial parameters."""
     reg = None if p["regularization"] == "none" else p["regularization"]
-    return {"activation": p["activation"], "regularization": reg, "l2": p.get("l2", 0.0), "mu": p["mu"],
+    # the search space keeps MATLAB's name 'sigmoid' (logsig); the networks call it 'logistic'
+    act = _ACTIVATION_NAMES.get(p["activation"], p["activation"])
+    return {"activation": act, "regularization": reg, "l2": p.get("l2", 0.0), "mu": p["mu"],
             "normalize": p["normalize"]}
 
 

@@ -15,14 +15,19 @@ space is refused, so results of different searches never mix.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import importlib.util
 import json
 import math
 import os
 import socket
-from collections.abc import Callable, Mapping
+import warnings
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import optuna
 from optuna.trial import TrialState
 
@@ -75,16 +80,24 @@ def storage_from_url(url: str | None, out_dir: str | os.PathLike) -> tuple[Any, 
     kwargs: dict[str, Any] = {}
     if u.get_backend_name() == "postgresql":
         kwargs = {"connect_args": {"connect_timeout": 10}, "pool_pre_ping": True}
+        if u.drivername == "postgresql":
+            # SQLAlchemy >= 2.1 maps a bare postgresql:// to psycopg (3); use whichever driver is installed
+            drv = next((d for d in ("psycopg", "psycopg2") if importlib.util.find_spec(d) is not None), None)
+            if drv is not None:
+                u = u.set(drivername=f"postgresql+{drv}")
+                url = u.render_as_string(hide_password=False)
     try:
-        storage = optuna.storages.RDBStorage(
-            url, engine_kwargs=kwargs or None, heartbeat_interval=60, grace_period=120,
-            failed_trial_callback=None,
-        )
-    except ModuleNotFoundError as exc:
-        raise SearchError(
-            f"storage {safe} needs the database driver '{exc.name}'; pip install psycopg2-binary "
-            "(or mr-sysid[postgres])"
-        ) from None
+        with warnings.catch_warnings():  # heartbeat_interval is "experimental": no warning line for users
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            storage = optuna.storages.RDBStorage(
+                url, engine_kwargs=kwargs or None, heartbeat_interval=60, grace_period=120,
+                failed_trial_callback=None,
+            )
+    except ImportError as exc:  # optuna re-raises the driver's ModuleNotFoundError as a plain ImportError
+        name = getattr(exc, "name", None) or getattr(exc.__cause__, "name", None) or "its driver"
+        hint = "pip install psycopg2-binary (or mr-sysid[postgres])" if u.get_backend_name() == "postgresql" \
+            else f"install the Python package that provides '{name}'"
+        raise SearchError(f"storage {safe} needs the database driver '{name}'; {hint}") from None
     except Exception as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise SearchError(
@@ -117,7 +130,11 @@ def open_study(
     space : mapping
         Search space (see :func:`suggest`); stored in the study.
     seed : int
-        TPE sampler seed; worker ``k`` uses ``seed + k`` so parallel workers do not propose the same points.
+        TPE sampler seed. The sampler's random draws for trial number ``n`` are seeded by ``(seed, n)``,
+        so one worker with the same seed repeats its sequence exactly, and parallel workers (``--jobs`` or
+        the same command started on several machines) never propose the same random points.
+    worker : int
+        Index of the local worker (kept for the command line; the draws depend on the trial number).
     pruner : {'median', 'halving', 'none'}
     """
     if pruner == "median":
@@ -128,7 +145,7 @@ def open_study(
         pr = optuna.pruners.NopPruner()
     else:
         raise SearchError(f"unknown pruner '{pruner}'; use median, halving or none")
-    sampler = optuna.samplers.TPESampler(seed=seed + worker, n_startup_trials=8, multivariate=True)
+    sampler = _TrialSeededTPE(seed=seed, n_startup_trials=8, multivariate=True)
     existing = {s.study_name for s in optuna.study.get_all_study_summaries(storage, include_best_trial=False)}
     if study_name in existing:
         study = optuna.load_study(study_name=study_name, storage=storage, sampler=sampler, pruner=pr)
@@ -145,6 +162,26 @@ def open_study(
     for k, v in (extra_attrs or {}).items():
         study.set_user_attr(k, v)
     return study
+
+
+class _TrialSeededTPE(optuna.samplers.TPESampler):
+    """TPE whose random state for trial ``n`` is a function of ``(seed, n)`` only.
+
+    A plain seeded TPESampler draws from one random stream per process: two workers started with the same
+    seed propose identical points (the whole random start-up phase is duplicated). Reseeding from the trial
+    number, which the storage hands out uniquely, keeps single-worker runs reproducible and makes
+    concurrent workers explore different points.
+    """
+
+    def __init__(self, *, seed: int, **kwargs: Any) -> None:
+        super().__init__(seed=seed, **kwargs)
+        self._base_seed = int(seed)
+
+    def before_trial(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        s = int(np.random.SeedSequence([self._base_seed & 0xFFFFFFFF, trial.number]).generate_state(1)[0])
+        self._rng.rng.seed(s)
+        self._random_sampler._rng.rng.seed(s)
+        super().before_trial(study, trial)
 
 
 def suggest(trial: optuna.Trial, space: Mapping[str, Any]) -> dict[str, Any]:
@@ -221,6 +258,51 @@ def study_summary(study: optuna.Study, storage_desc: str) -> dict[str, Any]:
     }
 
 
+class _BudgetReached(Exception):
+    """Raised inside ``study.ask`` when the study already holds its budget of trials."""
+
+
+@contextlib.contextmanager
+def _trial_creation_lock(study: optuna.Study) -> Iterator[None]:
+    """Serialise "count the trials, create one" across processes sharing the storage.
+
+    Journal file and SQLite: an ``fcntl`` lock on a file beside the study; PostgreSQL: a session advisory
+    lock keyed by the study name. Other databases: no lock (the budget may then be exceeded by at most
+    one trial per extra worker).
+    """
+    storage = study._storage
+    backend = getattr(storage, "_backend", storage)
+    path = getattr(backend, "_file_path", None)
+    engine = getattr(backend, "engine", None)
+    if path is None and engine is not None and engine.dialect.name == "sqlite" and engine.url.database:
+        path = engine.url.database
+    if path is not None:
+        import fcntl
+
+        with open(f"{path}.trials.lock", "a") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(fh, fcntl.LOCK_UN)
+        return
+    if engine is not None and engine.dialect.name == "postgresql":
+        from sqlalchemy import text
+
+        digest = hashlib.sha1(f"sysid-search:{study.study_name}".encode()).digest()
+        key = int.from_bytes(digest[:8], "big", signed=True)
+        with engine.connect() as conn:
+            conn.execute(text("SELECT pg_advisory_lock(:k)"), {"k": key})
+            conn.commit()
+            try:
+                yield
+            finally:
+                conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": key})
+                conn.commit()
+        return
+    yield
+
+
 def optimize(
     study: optuna.Study,
     objective: Callable[[optuna.Trial], float],
@@ -229,10 +311,12 @@ def optimize(
     timeout: float | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> None:
-    """Run trials until the study holds ``n_trials`` finished trials (all workers together) or timeout.
+    """Run trials until the study holds ``n_trials`` trials (all workers together) or timeout.
 
-    Exceptions and non-finite values inside ``objective`` make the trial FAIL with the reason stored in
-    the trial's ``fail_reason`` attribute; they never stop the study.
+    A new trial is created only while the study holds fewer than ``n_trials`` trials (finished or running,
+    counted under a lock shared by all workers), so parallel workers end with exactly ``n_trials`` trials,
+    numbered ``0 .. n_trials-1``. Exceptions and non-finite values inside ``objective`` make the trial FAIL
+    with the reason stored in the trial's ``fail_reason`` attribute; they never stop the study.
     """
     if n_trials < 1:
         raise SearchError(f"--trials must be at least 1, got {n_trials}")
@@ -269,5 +353,23 @@ def optimize(
     if remaining <= 0:
         return
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study.optimize(wrapped, n_trials=remaining, timeout=timeout, callbacks=[stop_when_done],
-                   gc_after_trial=False)
+    storage = study._storage
+    create = storage.create_new_trial
+
+    def create_within_budget(study_id: int, template_trial: Any = None) -> int:
+        if template_trial is not None:  # enqueued / added trials are the caller's own business
+            return create(study_id, template_trial)
+        with _trial_creation_lock(study):
+            if len(storage.get_all_trials(study_id, deepcopy=False)) >= n_trials:
+                raise _BudgetReached
+            return create(study_id)
+
+    storage.create_new_trial = create_within_budget
+    try:
+        study.optimize(wrapped, n_trials=remaining, timeout=timeout, callbacks=[stop_when_done],
+                       gc_after_trial=False)
+    except _BudgetReached:
+        pass
+    finally:
+        del storage.create_new_trial
+        storage.remove_session()

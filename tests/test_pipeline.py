@@ -1,0 +1,120 @@
+"""The main job end to end (--quick), stage reuse by content key, and the CLIs' bad-input behaviour."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sysid.fit import main
+
+
+def test_quick_pipeline_writes_every_card_and_index(quick_reports):
+    out = quick_reports
+    for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts", "bouc-wen-utfsm_mts-per-current", "inverse-utfsm_mts",
+              "reference"):
+        card = json.loads((out / d / "card.json").read_text())
+        assert card["model_type"] and card["metrics"], d
+        assert (out / d / "model_card.md").exists() and (out / d / "stage.json").exists()
+    inv = json.loads((out / "inverse-rotary_mr" / "model" / "card.json").read_text())
+    assert inv["search"]["n_trials"] >= 3 and inv["search"]["best_params"]
+    res = json.loads((out / "closed-loop" / "results.json").read_text())
+    for k in ("passive_viscous", "passive_off", "passive_on", "mr_viscous", "nn_mrc", "ideal_fns",
+              "exact_inverse_fns", "clipped_optimal"):
+        assert k in res["harmonic"] and k in res["sweep"]
+    index = (out / "index.md").read_text()
+    assert "Acceptance" in index and "inverse-rotary_mr/model/model_card.md" in index
+
+
+def test_quick_closed_loop_acceptance(quick_reports):
+    """Issue 6 acceptance on the --quick run: NN-MRC with this repository's networks."""
+    res = json.loads((quick_reports / "closed-loop" / "results.json").read_text())
+    crit = {c["name"]: c for c in res["acceptance"]["criteria"]}
+    assert len(crit) == 4
+    failed = [f"{n}: ratio {c['ratio']:.3f}" for n, c in crit.items() if not c["pass"]]
+    assert not failed, failed
+
+
+def test_rerun_reuses_stages_by_content_key(quick_reports, capsys):
+    rc = main(["pipeline", "--quick", "--out", str(quick_reports), "--stage", "reference"])
+    assert rc == 0
+    assert "reference              reused" in capsys.readouterr().out
+
+
+def test_unknown_stage_is_one_line_error(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "sysid.fit", "pipeline", "--out", str(tmp_path), "--stage", "nope"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "unknown stage 'nope'" in r.stderr
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["inverse", "--data", "missing.csv", "--out", "OUT"], "no such file"),
+    (["narx", "--data", "DATA", "--inputs", "u", "--output", "y", "--lags", "u=0:2,y=one", "--out", "OUT"],
+     "not an integer range"),
+    (["reference", "--epochs", "0", "--out", "OUT"], "--epochs must be at least 1"),
+])
+def test_network_cli_bad_input(tmp_path, argv, msg):
+    import numpy as np
+    import pandas as pd
+
+    data = tmp_path / "d.csv"
+    pd.DataFrame({"u": np.zeros(50), "y": np.zeros(50)}).to_csv(data, index=False)
+    argv = [str(tmp_path / "o") if a == "OUT" else str(data) if a == "DATA" else a for a in argv]
+    r = subprocess.run([sys.executable, "-m", "sysid.fit", *argv], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert msg in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_predict_cli_runs_a_network(quick_reports, tmp_path):
+    import pandas as pd
+
+    from sysid.datasets import load_dataset
+
+    r = load_dataset("rotary_mr", split="validation")["validation"][0]
+    src = tmp_path / "val.csv"
+    df = r.to_frame().iloc[:3000]
+    df["v_mm"] = df["v"] * 1e3
+    df.drop(columns=["v"]).to_csv(src, index=False)
+    out = tmp_path / "pred.csv"
+    rc = subprocess.run([sys.executable, "-m", "sysid.predict", "--model", str(quick_reports / "inverse-rotary_mr" /
+                         "model"), "--data", str(src), "--out", str(out), "--columns", "v=v_mm", "--units", "v=mm/s"],
+                        capture_output=True, text=True)
+    assert rc.returncode == 0, rc.stderr
+    pred = pd.read_csv(out)
+    assert "i_pred" in pred and pred["i_pred"].iloc[10:].between(0, 2.0).all()
+
+
+def test_narx_cli_fit_and_predict_roundtrip(tmp_path):
+    """Generic NARX on a CSV: the CLI fits a known nonlinear ARX system and predict reproduces the card."""
+    import numpy as np
+    import pandas as pd
+
+    rng = np.random.default_rng(0)
+
+    def system(n):
+        u = rng.uniform(-1, 1, n)
+        y = np.zeros(n)
+        for k in range(2, n):
+            y[k] = 0.6 * y[k - 1] - 0.1 * y[k - 2] + np.tanh(u[k - 1]) + 0.2 * u[k - 2] ** 2
+        return pd.DataFrame({"u": u, "y": y + rng.normal(0, 0.01, n)})
+
+    system(1500).to_csv(tmp_path / "train.csv", index=False)
+    system(600).to_csv(tmp_path / "val.csv", index=False)
+    out = tmp_path / "m"
+    assert main(["narx", "--data", str(tmp_path / "train.csv"), "--validate", str(tmp_path / "val.csv"),
+                 "--inputs", "u", "--output", "y", "--lags", "u=1:2,y=1:2", "--hidden", "6", "--epochs", "60",
+                 "--quiet", "--out", str(out)]) == 0
+    card = json.loads((out / "card.json").read_text())
+    # free-run NRMSE near the noise floor (noise std 0.01 vs output std ~0.7 -> floor ~0.015)
+    assert card["metrics"]["validation"]["mode"] == "free-run"
+    assert card["metrics"]["validation"]["nrmse"] < 0.05
+    r = subprocess.run([sys.executable, "-m", "sysid.predict", "--model", str(out), "--data", str(tmp_path / "val.csv"),
+                        "--out", str(tmp_path / "p.csv"), "--mode", "free-run"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    p = pd.read_csv(tmp_path / "p.csv")
+    from sysid.metrics import regression_metrics
+
+    assert regression_metrics(p["y"], p["y_pred"])["nrmse"] == pytest.approx(card["metrics"]["validation"]["nrmse"],
+                                                                              rel=1e-6)
