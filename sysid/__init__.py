@@ -10,7 +10,13 @@ control     shear frame, calibration, controllers, closed-loop simulation
 search      optuna hyperparameter search
 """
 
-from sysid._errors import DataError, FitError, SysidError
+import os as _os
+
+# Run-to-run reproducible MKL results (same seed, same numbers): MKL otherwise picks code paths by memory
+# alignment. Must be set before torch/MKL initialise; users may override it.
+_os.environ.setdefault("MKL_CBWR", "AUTO")
+
+from sysid._errors import DataError, FitError, SysidError  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -61,6 +61,7 @@ class _Pruning:
     def __init__(self, trial: optuna.Trial) -> None:
         self.trial = trial
         self.pruned = False
+        self.epoch = 0  # last epoch reported to optuna
 
     def __call__(self, s: Any) -> bool | None:
         if s.epoch == 0:
@@ -69,6 +70,7 @@ class _Pruning:
         if not np.isfinite(v):
             raise FloatingPointError(f"training diverged at epoch {s.epoch} (loss {v})")
         self.trial.report(float(v), s.epoch)
+        self.epoch = s.epoch
         if self.trial.should_prune():
             self.pruned = True
             return True
@@ -87,7 +89,7 @@ def make_objective(kind: str, fit: Callable[..., Any], score: Callable[[Any], fl
         cb = _Pruning(trial)
         model = fit(p, callback=cb, epochs=epochs, seed=seed)
         if cb.pruned:
-            raise optuna.TrialPruned(f"pruned at epoch {trial.last_step}")
+            raise optuna.TrialPruned(f"pruned at epoch {cb.epoch}")
         value = float(score(model))
         trial.set_user_attr("stop_reason", model.result_.stop_reason)
         return value
