@@ -47,7 +47,7 @@ def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
     s = str(seed)
     bw_budget = ["--budget", "quick"] if quick else ["--budget", "default"]
     tune = (["--trials", "3", "--epochs", "15", "--stride", "16"] if quick
-            else ["--trials", "12", "--epochs", "100", "--stride", "8"])
+            else ["--trials", "10", "--epochs", "80", "--stride", "8"])
     ref = ["--epochs", "30", "--stride", "4"] if quick else ["--epochs", "200", "--stride", "2"]
     inv = ["--epochs", "20", "--stride", "8"] if quick else ["--epochs", "200", "--stride", "2"]
     return [
