@@ -17,7 +17,8 @@ from sysid.report import md_table, provenance, save_figure, write_card
 def _common(p: argparse.ArgumentParser, hidden: str) -> None:
     p.add_argument("--out", required=True, help="output folder (model, card.json, model_card.md, figures)")
     p.add_argument("--hidden", default=hidden, help=f"hidden-layer widths (default {hidden})")
-    p.add_argument("--activation", default="tanh", choices=["tanh", "sigmoid", "relu", "softplus"])
+    p.add_argument("--activation", default="tanh", choices=["tanh", "logistic", "relu", "identity"],
+                   help="hidden-layer activation (logistic = sigmoid, MATLAB logsig)")
     p.add_argument("--epochs", type=int, default=1000, help="LM epochs (trainlm default 1000)")
     p.add_argument("--mu", type=float, default=1e-3, help="initial LM damping (trainlm default 1e-3)")
     p.add_argument("--max-fail", type=int, default=6, help="validation failures before early stopping")

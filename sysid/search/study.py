@@ -145,6 +145,7 @@ def open_study(
         pr = optuna.pruners.NopPruner()
     else:
         raise SearchError(f"unknown pruner '{pruner}'; use median, halving or none")
+    optuna.logging.set_verbosity(optuna.logging.WARNING)  # our progress lines replace optuna INFO logs
     sampler = _TrialSeededTPE(seed=seed, n_startup_trials=8, multivariate=True)
     existing = {s.study_name for s in optuna.study.get_all_study_summaries(storage, include_best_trial=False)}
     if study_name in existing:
