@@ -147,3 +147,18 @@ def test_narx_cli_fit_and_predict_roundtrip(tmp_path):
 
     assert regression_metrics(p["y"], p["y_pred"])["nrmse"] == pytest.approx(card["metrics"]["validation"]["nrmse"],
                                                                               rel=1e-6)
+
+
+def test_ci_runs_the_readme_commands():
+    """.ci/run holds the README's test command verbatim, and the fresh-machine check reads the main-job one."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    blocks = readme.split("## The two commands", 1)[1].split("```bash")[1:3]
+    main_cmd, test_cmd = ([ln for ln in b.split("```")[0].splitlines() if ln and not ln.startswith("#")][0]
+                          for b in blocks)
+    assert "python -m sysid.fit pipeline" in main_cmd
+    assert "pytest" in test_cmd
+    assert test_cmd in (root / ".ci" / "run").read_text()
+    assert "fresh-machine-check" in (root / ".ci" / "run").read_text()
