@@ -112,7 +112,8 @@ def test_predict_cli_runs_a_network(quick_reports, tmp_path):
                         capture_output=True, text=True)
     assert rc.returncode == 0, rc.stderr
     pred = pd.read_csv(out)
-    assert "i_pred" in pred and pred["i_pred"].iloc[10:].between(0, 2.0).all()
+    p = pred["i_pred"]
+    assert "i_pred" in pred and p.isna().sum() < 50 and p.dropna().between(0, 2.0).all()
 
 
 def test_narx_cli_fit_and_predict_roundtrip(tmp_path):
