@@ -24,7 +24,6 @@
 
 # %%
 import json
-import os
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -32,20 +31,10 @@ import numpy as np
 import pandas as pd
 from IPython.display import display
 
+from sysid.report import find_reports
 from sysid.datasets import load_dataset
 from sysid.fitting.estimator import load_model
 from sysid.metrics import regression_metrics
-
-
-def find_reports() -> Path:
-    """The pipeline's reports folder: $SYSID_REPORTS, else ../reports (or ./reports) from the working directory."""
-    if os.environ.get("SYSID_REPORTS"):
-        return Path(os.environ["SYSID_REPORTS"]).expanduser().resolve()
-    for cand in (Path.cwd().parent / "reports", Path.cwd() / "reports"):
-        if cand.is_dir():
-            return cand.resolve()
-    raise FileNotFoundError("no reports folder: run `python -m sysid.fit pipeline --out reports` in the repository "
-                            "root, or set SYSID_REPORTS to a folder it wrote")
 
 
 REPORTS = find_reports()

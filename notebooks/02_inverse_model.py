@@ -24,7 +24,6 @@
 
 # %%
 import json
-import os
 import shutil
 import tempfile
 import warnings
@@ -35,22 +34,12 @@ import numpy as np
 import pandas as pd
 from IPython.display import display
 
+from sysid.report import find_reports
 from sysid.datasets import load_dataset
 from sysid.metrics import regression_metrics
 from sysid.models.bouc_wen import ClassicBoucWen
 from sysid.networks.inverse import inverse_records
 from sysid.networks.training import load_network
-
-
-def find_reports() -> Path:
-    """The pipeline's reports folder: $SYSID_REPORTS, else ../reports (or ./reports) from the working directory."""
-    if os.environ.get("SYSID_REPORTS"):
-        return Path(os.environ["SYSID_REPORTS"]).expanduser().resolve()
-    for cand in (Path.cwd().parent / "reports", Path.cwd() / "reports"):
-        if cand.is_dir():
-            return cand.resolve()
-    raise FileNotFoundError("no reports folder: run `python -m sysid.fit pipeline --out reports` in the repository "
-                            "root, or set SYSID_REPORTS to a folder it wrote")
 
 
 REPORTS = find_reports()

@@ -23,7 +23,6 @@
 # (equivalent linear `H` against the ideal `H = -1/2 + 2i/pi`).
 
 # %%
-import os
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -36,16 +35,7 @@ from sysid.models.reference import H_FNS, harmonic_motion
 from sysid.networks.training import load_network
 
 
-def find_reports() -> Path:
-    """The pipeline's reports folder: $SYSID_REPORTS, else ../reports (or ./reports) from the working directory."""
-    if os.environ.get("SYSID_REPORTS"):
-        return Path(os.environ["SYSID_REPORTS"]).expanduser().resolve()
-    for cand in (Path.cwd().parent / "reports", Path.cwd() / "reports"):
-        if cand.is_dir():
-            return cand.resolve()
-    raise FileNotFoundError("no reports folder: run `python -m sysid.fit pipeline --out reports` in the repository "
-                            "root, or set SYSID_REPORTS to a folder it wrote")
-
+from sysid.report import find_reports
 
 REPORTS = find_reports()
 assert (REPORTS / "reference" / "card.json").exists(), f"{REPORTS}: no reference network; run the pipeline first"

@@ -108,3 +108,22 @@ def write_card(out_dir: str | os.PathLike, card: dict[str, Any], title: str,
     write_json(out / "card.json", card)
     write_text(out / "model_card.md", "\n".join(parts) + "\n")
     return out
+
+
+def find_reports(start: str | os.PathLike | None = None) -> Path:
+    """The pipeline's reports folder, for notebooks: ``$SYSID_REPORTS``, else ``../reports`` or ``./reports``.
+
+    Parameters
+    ----------
+    start : path-like, optional
+        Folder to look from (default: the working directory).
+    """
+    env = os.environ.get("SYSID_REPORTS")
+    if env:
+        return Path(env).expanduser().resolve()
+    base = Path(start) if start is not None else Path.cwd()
+    for cand in (base.parent / "reports", base / "reports"):
+        if cand.is_dir():
+            return cand.resolve()
+    raise FileNotFoundError("no reports folder: run `python -m sysid.fit pipeline --out reports` in the repository "
+                            "root, or set SYSID_REPORTS to a folder it wrote")
