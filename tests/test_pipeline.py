@@ -18,6 +18,9 @@ def test_quick_pipeline_writes_every_card_and_index(quick_reports):
         assert (out / d / "model_card.md").exists() and (out / d / "stage.json").exists()
     inv = json.loads((out / "inverse-rotary_mr" / "model" / "card.json").read_text())
     assert inv["search"]["n_trials"] >= 3 and inv["search"]["best_params"]
+    # the inverse search is scored in closed loop, and the final model reproduces its best trial's score
+    assert inv["closed_loop"]["force_history"] == inv["search"]["best_params"]["force_history"]
+    assert inv["closed_loop"]["validation"]["score"] == pytest.approx(inv["search"]["best_value"], rel=1e-9)
     res = json.loads((out / "closed-loop" / "results.json").read_text())
     for k in ("passive_viscous", "passive_off", "passive_on", "mr_viscous", "nn_mrc", "ideal_fns",
               "exact_inverse_fns", "clipped_optimal"):

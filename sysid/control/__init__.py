@@ -28,7 +28,14 @@ from sysid.control.controllers import (
 )
 from sysid.control.excitation import Harmonic, SampledExcitation, kanai_tajimi, paper_harmonic, sweep
 from sysid.control.metrics import cycle_peak_rms, cycle_peaks, summarize
-from sysid.control.policy import Feature, MLPPolicy, load_policy, policy_from_dict, policy_from_narx
+from sysid.control.policy import (
+    Feature,
+    MLPPolicy,
+    load_policy,
+    policy_from_dict,
+    policy_from_narx,
+    with_force_history,
+)
 from sysid.control.simulate import (
     ClosedLoop,
     ClosedLoopResponse,
@@ -76,6 +83,7 @@ __all__ = [
     "paper_harmonic",
     "policy_from_dict",
     "policy_from_narx",
+    "with_force_history",
     "random_scenario",
     "simulate_solve_ivp",
     "summarize",

@@ -235,6 +235,11 @@ class _InverseNN(Controller):
     def inverse(self) -> MLPPolicy:
         return self.inverse_policy
 
+    def _history(self) -> str:
+        """``", inverse fed measured force"`` when the network's past force lags read the measured force."""
+        meas = any(f.signal in ("f_meas", "f_measured") for f in self.inverse_policy.features)
+        return ", inverse fed measured force history" if meas else ""
+
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class ViscousNNInverse(_InverseNN):
@@ -264,7 +269,7 @@ class ViscousNNInverse(_InverseNN):
         p[P_IMAX] = self.i_max
 
     def describe(self) -> str:
-        return f"MR + inverse NN tracking c xdot, c = {self.c:.1f} N s/m"
+        return f"MR + inverse NN tracking c xdot, c = {self.c:.1f} N s/m{self._history()}"
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -295,7 +300,8 @@ class FNSNNInverse(_InverseNN):
         p[P_IMAX] = self.i_max
 
     def describe(self) -> str:
-        return f"MR + inverse NN tracking the ideal F+NS law, g = {self.g:.0f} N/m, Ahat: {self.amplitude}"
+        return (f"MR + inverse NN tracking the ideal F+NS law, g = {self.g:.0f} N/m, Ahat: {self.amplitude}"
+                f"{self._history()}")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -341,7 +347,7 @@ class NNMRC(_InverseNN):
         p[P_IMAX] = self.i_max
 
     def describe(self) -> str:
-        return f"NN-MRC: g = {self.g:.0f} N/m x reference NN -> inverse NN -> MR damper"
+        return f"NN-MRC: g = {self.g:.0f} N/m x reference NN -> inverse NN -> MR damper{self._history()}"
 
 
 def _check_amp(amplitude: str, omega: float | None) -> None:

@@ -31,6 +31,14 @@ Signal names the closed loop provides (aliases in brackets):
     the measured (realised) damper force [N]
 the policy's own ``output`` name (e.g. ``i`` for an inverse model)
     its own past outputs after clipping (autoregressive NARX feedback; lags must be >= 1)
+
+Force history of an inverse model (:func:`with_force_history`). The inverse network (paper eq. 6) is
+trained on test records where ``f(k-1), f(k-2), ...`` are forces the damper really produced. In the loop,
+lag 0 is always the desired force; the past lags can be fed the past *desired* forces (``"desired"``,
+REFERENCE.md section 2, the paper's choice) or the past *measured* forces (``"measured"``: the one-step
+inversion of the NARX model as it was trained, which needs a force sensor on the damper, as
+clipped-optimal control does). Which one a model uses is recorded in its card (``closed_loop``) and
+applied by :func:`load_policy`.
 """
 
 from __future__ import annotations
@@ -53,14 +61,19 @@ __all__ = [
     "ACTIVATIONS",
     "Feature",
     "MLPPolicy",
+    "FORCE_HISTORIES",
     "POLICY_FILE",
     "load_policy",
     "policy_from_dict",
     "policy_from_narx",
+    "with_force_history",
 ]
 
 #: file an :class:`MLPPolicy` is saved to inside a model folder
 POLICY_FILE = "policy.json"
+
+#: what the past force lags of an inverse model read in the loop (module docstring)
+FORCE_HISTORIES = ("desired", "measured")
 
 #: activation name -> kernel code
 ACTIVATIONS: dict[str, int] = {
@@ -702,12 +715,61 @@ def policy_from_narx(narx_model: Any, *, name: str | None = None, clip: tuple[fl
     return policy_from_dict(d, name=name)
 
 
+def with_force_history(policy: MLPPolicy, history: str) -> MLPPolicy:
+    """The policy with its past force lags (shift >= 1) reading the desired or the measured force.
+
+    Parameters
+    ----------
+    policy : MLPPolicy
+        An inverse model reading ``f`` (desired force) and/or ``f_meas``.
+    history : {"desired", "measured"}
+        ``"desired"``: every force lag reads ``f`` (the desired force); ``"measured"``: lag 0 reads ``f`` and
+        the past lags read ``f_meas`` (module docstring).
+
+    Returns
+    -------
+    MLPPolicy
+        A new policy (the input is unchanged).
+    """
+    import dataclasses
+
+    if history not in FORCE_HISTORIES:
+        raise DataError(f"force history must be one of {list(FORCE_HISTORIES)}, got {history!r}")
+    force = {"f", "force", "f_des", "fdes", "f_meas", "f_measured"}
+    if policy.output in force:
+        raise DataError(f"{policy.name}: its output is the force '{policy.output}'; a force history applies to "
+                        f"inverse models, whose force lags are inputs")
+    feats = []
+    for f in policy.features:
+        if f.signal in force:
+            sig = "f_meas" if (history == "measured" and f.shift >= 1) else "f"
+            f = Feature(sig, f.shift, f.transform)
+        feats.append(f)
+    return dataclasses.replace(policy, features=tuple(feats))
+
+
+def force_history_of(folder: str | os.PathLike) -> str:
+    """The closed-loop force history recorded in a model folder's card (``"desired"`` when none is)."""
+    card = Path(folder) / "card.json"
+    if not card.is_file():
+        return "desired"
+    try:
+        d = json.loads(card.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return "desired"
+    h = (d.get("closed_loop") or {}).get("force_history", "desired") if isinstance(d, dict) else "desired"
+    if h not in FORCE_HISTORIES:
+        raise SysidError(f"{card}: closed_loop.force_history is {h!r}; expected one of {list(FORCE_HISTORIES)}")
+    return h
+
+
 def load_policy(folder: str | os.PathLike, *, role: str = "model") -> MLPPolicy:
     """Load the network of a model folder as an :class:`MLPPolicy`.
 
     Looks for ``folder/policy.json`` (written by :meth:`MLPPolicy.save`). Otherwise, if
     ``sysid.models.narx`` provides a loader (``load(folder)`` or ``NARXRegressor.load(folder)``), the model
-    is loaded with it and converted by :func:`policy_from_narx`.
+    is loaded with it and converted by :func:`policy_from_narx`; an inverse model's force lags then read
+    the force history its card records (``closed_loop.force_history``, :func:`with_force_history`).
 
     Parameters
     ----------
@@ -748,7 +810,10 @@ def load_policy(folder: str | os.PathLike, *, role: str = "model") -> MLPPolicy:
         except Exception as exc:  # any loader failure becomes one clear line
             failure = f"; the NARX loader could not read it either ({exc})"
         else:
-            return policy_from_narx(model, name=role)
+            pol = policy_from_narx(model, name=role)
+            if any(f.signal == "f" for f in pol.features) and pol.output != "f":
+                pol = with_force_history(pol, force_history_of(p))
+            return pol
     present = sorted(x.name for x in p.iterdir())[:8]
     raise SysidError(
         f"{role} model folder '{p}' has no {POLICY_FILE} (found: {', '.join(present) or 'nothing'}){failure}; run "

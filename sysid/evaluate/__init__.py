@@ -22,8 +22,9 @@ Controllers (result keys)
 Every controller's variants are reported under ``variants``; the F+NS amplitude estimate is
 ``sqrt(x^2 + (xdot/omega1)^2)`` (``"energy"``, REFERENCE.md section 3), with the last-peak estimate as a
 diagnostic variant of ``exact_inverse_fns``. Diagnostics that separate the sources of error:
-``exact_inverse_viscous`` (the viscous force through the exact inverse) and ``fns_nn_inverse`` (the ideal
-F+NS law through the inverse network).
+``exact_inverse_viscous`` (the viscous force through the exact inverse), ``fns_nn_inverse`` (the ideal
+F+NS law through the inverse network) and ``nn_mrc_other_history`` (NN-MRC with the inverse network's past
+force lags fed the other force history, desired or measured; see :func:`sysid.control.with_force_history`).
 
 Use :func:`evaluate` from Python or the CLI::
 
@@ -56,7 +57,7 @@ from sysid.control.controllers import (
     ViscousNNInverse,
 )
 from sysid.control.excitation import kanai_tajimi, paper_harmonic, sweep
-from sysid.control.policy import MLPPolicy, load_policy
+from sysid.control.policy import MLPPolicy, load_policy, with_force_history
 from sysid.control.simulate import ClosedLoop, ScenarioResult, harmonic_scenario, random_scenario
 from sysid.control.structure import ShearFrame, reference_frame
 from sysid.models.bouc_wen import ClassicBoucWen
@@ -214,7 +215,29 @@ def _families(cal: Calibration, frame: ShearFrame, inverse: MLPPolicy, reference
             "g_formula": FNSNNInverse(g=gf, amplitude=amp, inverse_policy=inverse),
             "g_exact": FNSNNInverse(g=ge, amplitude=amp, inverse_policy=inverse)}, nt),
     }
+    hist = _force_history(inverse)
+    if hist is not None:  # the same networks with the inverse fed the other force history
+        other = "desired" if hist == "measured" else "measured"
+        alt = with_force_history(inverse, other)
+        diag["nn_mrc_other_history"] = _Family("nn_mrc_other_history", {
+            f"g_formula_{other}": NNMRC(g=gf, reference_policy=reference, inverse_policy=alt,
+                                        name="nn_mrc_other_history"),
+            f"g_exact_{other}": NNMRC(g=ge, reference_policy=reference, inverse_policy=alt,
+                                      name="nn_mrc_other_history")}, nt, info={"force_history": other})
     return fam, diag
+
+
+def _force_history_name(other_entry: dict) -> str:
+    """The headline inverse's force history, from the ``nn_mrc_other_history`` entry's variant."""
+    return "desired" if str(other_entry.get("variant", "")).endswith("_measured") else "measured"
+
+
+def _force_history(inverse: MLPPolicy) -> str | None:
+    """``"measured"`` / ``"desired"`` for an inverse policy with past force lags, else None."""
+    sig = {f.signal for f in inverse.features if f.shift >= 1}
+    if "f_meas" in sig or "f_measured" in sig:
+        return "measured"
+    return "desired" if sig & {"f", "force", "f_des", "fdes"} else None
 
 
 _RECORD = {"passive_viscous", "mr_viscous", "nn_mrc", "exact_inverse_fns", "ideal_fns"}
@@ -320,6 +343,9 @@ def evaluate(inverse: MLPPolicy, reference: MLPPolicy, *, config: EvalConfig | N
     fam["clipped_optimal"].headline = min(fam["clipped_optimal"].variants, key=lambda v: speak("clipped_optimal", v))
     diag["exact_inverse_viscous"].headline = "c_formula"
     diag["fns_nn_inverse"].headline = fam["nn_mrc"].headline
+    if "nn_mrc_other_history" in diag:
+        o = diag["nn_mrc_other_history"]
+        o.headline = f"{fam['nn_mrc'].headline}_{o.info['force_history']}"
 
     # ---- random
     t0 = time.perf_counter()
@@ -507,6 +533,11 @@ def _acceptance(res: dict) -> dict:
         f"{100 * (nn / fni - 1):+.0f}%)" + (f"; the reference network's force differs from the ideal law by "
                                              f"{100 * refnet:.0f}% RMS on the NN-MRC trajectory"
                                              if refnet is not None else ""))
+    if "nn_mrc_other_history" in dg:
+        o = dg["nn_mrc_other_history"]["harmonic"]
+        why.append(f"force history: the inverse network reads the {_force_history_name(o)} force history "
+                   f"(chosen by its search, not by this evaluation); fed the other one, NN-MRC gives x5 = "
+                   f"{1e3 * o['x5']:.2f} mm")
     if H["nn_mrc"].get("x5_spread", 0) > 0.05:
         why.append(f"the NN-MRC response is not periodic: per-cycle peaks of x5 spread by "
                    f"{100 * H['nn_mrc']['x5_spread']:.0f}% of J")

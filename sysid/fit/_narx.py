@@ -58,6 +58,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--damper", default=None,
                    help="damper model for the force-tracking check: 'table1' or a bouc-wen model folder "
                         "(default: table1 for rotary_mr, none otherwise)")
+    p.add_argument("--force-history", default="desired", choices=["desired", "measured"],
+                   help="what the past force lags read in closed loop: the desired force (paper, default) or the "
+                        "damper's measured force (recorded in the card; see sysid.control.policy)")
+    p.add_argument("--closed-loop-check", action="store_true",
+                   help="also score the model in closed loop on the reference frame (sysid.control.validation)")
     _common(p, "10")
     p.set_defaults(run=run_inverse)
 
@@ -240,8 +245,16 @@ def run_inverse(a: argparse.Namespace) -> int:
     for name, recs in (("train", fit_part), ("early_stop", stop_part), ("validation", val), ("test", test)):
         if recs:
             metrics[name], rows[name] = evaluate_inverse(model, recs, damper)
+    history = getattr(a, "force_history", "desired")
+    closed: dict[str, Any] = {"force_history": history}
+    if getattr(a, "closed_loop_check", False):
+        from sysid.control import policy_from_narx, with_force_history
+        from sysid.control.validation import InverseValidation
+
+        pol = with_force_history(policy_from_narx(model, name="inverse"), history)
+        closed["validation"] = InverseValidation(damper=damper).evaluate(pol, i_max=float(model.clip[1]))
     extra = {"dataset": source, "force_tracking_damper": damper_desc, "per_record": rows,
-             "operating_range": _range(train)}
+             "operating_range": _range(train), "closed_loop": closed}
     search = getattr(a, "_search", None)
     if search is not None:
         extra["search"] = search["summary"]
@@ -256,7 +269,8 @@ def run_inverse(a: argparse.Namespace) -> int:
                      "produce a desired force at the measured velocity. Used inside the NN-MRC and "
                      "viscous-tracking controllers; output clipped to [0, i_max]; in closed loop the current "
                      "is set to zero when the desired force is not dissipative (opposes the velocity).",
-            extra_sections=[("Force tracking", _tracking_md(metrics, damper_desc))] + _search_sections(a, tmp),
+            extra_sections=[("Force tracking", _tracking_md(metrics, damper_desc)),
+                            ("Closed loop", _closed_loop_md(closed))] + _search_sections(a, tmp),
         )
         write_card(tmp, card, "Inverse MR damper model (NARX, LM-trained)", sections)
     _print_metrics(a.out, metrics)
@@ -269,6 +283,24 @@ def _range(records) -> dict[str, float]:
             "force_max_N": float(max(np.abs(r.f).max() for r in records)),
             "current_min_A": float(min(r.i.min() for r in records)),
             "current_max_A": float(max(r.i.max() for r in records))}
+
+
+def _closed_loop_md(closed: dict[str, Any]) -> str:
+    h = closed["force_history"]
+    text = ("In the loop, lag 0 of the force input is the desired force; the past lags read the "
+            + ("**measured** damper force (the one-step inversion of the NARX model as it was trained; needs a "
+               "force sensor)" if h == "measured" else "**desired** force (the paper's choice, REFERENCE.md "
+                                                        "section 2)")
+            + f" (`force_history: {h}`, applied by `sysid.control.load_policy`).")
+    v = closed.get("validation")
+    if v is None:
+        return text + " No closed-loop check was run (`--closed-loop-check`)."
+    rows = [(c["excitation"], 1e3 * c["x5"], 1e3 * c["x5_exact_inverse"], c["ratio"]) for c in v["cases"]]
+    return (text + "\n\nClosed-loop validation (`sysid.control.validation`): the reference frame with the MR "
+            f"damper, the ideal F+NS law at g = {v['g']:.0f} N/m realised by this network vs by the exact "
+            "Bouc-Wen inverse, on excitations that are not the acceptance cases of `sysid.evaluate`. "
+            f"Score (mean ratio): **{v['score']:.4g}**, worst {v['max_ratio']:.4g}.\n\n"
+            + md_table(["excitation", "x5 network [mm]", "x5 exact inverse [mm]", "ratio"], rows))
 
 
 def _tracking_md(metrics: dict[str, Any], damper_desc: str | None) -> str:

@@ -5,7 +5,8 @@ Stages (each one a CLI command of its own, run in-process):
 1. ``bouc-wen-rotary_mr``  classic Bouc-Wen joint fit of the synthetic campaign (true parameters known)
 2. ``bouc-wen-utfsm_mts``  Spencer fit of the real UTFSM campaign, validated on the earthquake record
    (and ``bouc-wen-utfsm_mts-per-current``: one Spencer model per current level)
-3. ``inverse-rotary_mr``   inverse damper network, chosen by a small embedded optuna search
+3. ``inverse-rotary_mr``   inverse damper network, chosen by a small embedded optuna search scored in closed
+                           loop on validation excitations (:mod:`sysid.control.validation`)
 4. ``inverse-utfsm_mts``   inverse network of the real damper (force tracking through the stage-2 model)
 5. ``reference``           reference controller network (F+NS) for the reference frame
 6. ``closed-loop``         closed-loop evaluation with the stage-3 and stage-5 networks
@@ -47,7 +48,7 @@ def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
     s = str(seed)
     bw_budget = ["--budget", "quick"] if quick else ["--budget", "default"]
     tune = (["--trials", "3", "--epochs", "15", "--stride", "16"] if quick
-            else ["--trials", "10", "--epochs", "80", "--stride", "8"])
+            else ["--trials", "12", "--epochs", "80", "--stride", "8"])
     ref = ["--epochs", "30", "--stride", "4"] if quick else ["--epochs", "200", "--stride", "2"]
     inv = ["--epochs", "20", "--stride", "8"] if quick else ["--epochs", "200", "--stride", "2"]
     return [
@@ -61,7 +62,8 @@ def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
               ["bouc-wen", "--dataset", "utfsm_mts", "--model", "spencer", "--velocity", "central", "--mode",
                "per-current", *bw_budget, "--seed", s, "--quiet", "--out", str(out / "bouc-wen-utfsm_mts-per-current")],
               data=["utfsm_mts"]),
-        Stage("inverse-rotary_mr", "fit", ["tune", "inverse", "--dataset", "rotary_mr", "--damper", "table1", *tune,
+        Stage("inverse-rotary_mr", "fit", ["tune", "inverse", "--dataset", "rotary_mr", "--damper", "table1",
+                                           "--objective", "closed-loop", *tune,
                                            "--seed", s, "--quiet", "--out", str(out / "inverse-rotary_mr")],
               data=["rotary_mr"]),
         Stage("inverse-utfsm_mts", "fit", ["inverse", "--dataset", "utfsm_mts", "--damper",

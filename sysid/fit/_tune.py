@@ -31,7 +31,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="shared storage URL (e.g. postgresql://user:pw@host/db); default: journal file in --out")
     p.add_argument("--study", default=None, help="study name (default: KIND-DATASET)")
     p.add_argument("--jobs", type=int, default=1, help="local worker processes on the same storage")
-    p.add_argument("--pruner", default="median", choices=["median", "halving", "none"])
+    p.add_argument("--pruner", default=None, choices=["median", "halving", "none"],
+                   help="default median; none with --objective closed-loop")
     p.add_argument("--epochs", type=int, default=200, help="LM epochs per trial (early stopping still applies)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
@@ -47,6 +48,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--columns", default=None)
     p.add_argument("--units", default=None)
     p.add_argument("--damper", default=None, help="damper for the inverse model's force-tracking score")
+    p.add_argument("--objective", default="force-tracking", choices=["force-tracking", "closed-loop"],
+                   help="inverse: score trials by offline force tracking on the validation records (default) "
+                        "or in closed loop on the reference frame (sysid.control.validation); closed-loop also "
+                        "searches the force history the network reads in the loop (desired or measured)")
     p.add_argument("--stride", type=int, default=4, help="use every k-th training row (inverse; default 4)")
     # narx
     p.add_argument("--inputs", default=None)
@@ -83,6 +88,11 @@ def _inverse_setup(a: argparse.Namespace):
     else:
         raise DataError("the search needs independent validation records (--validate) to score trials")
     damper, _ = _damper_model(a.damper, source)
+    closed_loop = a.objective == "closed-loop"
+    if closed_loop:
+        from sysid.control.validation import InverseValidation
+
+        validation = InverseValidation(damper=damper)
 
     def fit(p: dict[str, Any], *, callback, epochs: int, seed: int):
         from sysid.search.objectives import hidden_from, lm_from
@@ -90,13 +100,22 @@ def _inverse_setup(a: argparse.Namespace):
         model, _, _ = fit_inverse(train, val, lags=p["lags"], lag_step=p["lag_step"], hidden=hidden_from(p),
                                   seed=seed, epochs=epochs, callback=callback, sample_stride=a.stride,
                                   **lm_from(p))
+        model.force_history_ = p.get("force_history", "desired")
         return model
 
     def score(model) -> float:
+        if closed_loop:
+            from sysid.control import policy_from_narx, with_force_history
+
+            pol = with_force_history(policy_from_narx(model, name="inverse"), model.force_history_)
+            return float(validation.evaluate(pol, i_max=float(model.clip[1]))["score"])
         agg, _ = evaluate_inverse(model, val, damper)
         return float(agg["force_nrmse"] if damper is not None else agg["nrmse"])
 
-    metric = "force-tracking NRMSE" if damper is not None else "current NRMSE"
+    if closed_loop:
+        metric = "closed-loop x5 ratio to the exact inverse (sysid.control.validation)"
+    else:
+        metric = "force-tracking NRMSE" if damper is not None else "current NRMSE"
     return fit, score, metric, {"_split": (train, val, test, source)}, source
 
 
@@ -188,18 +207,23 @@ def run(a: argparse.Namespace) -> int:
         raise DataError(f"--trials must be at least 1, got {a.trials}; the study was left untouched")
     if a.jobs < 1:
         raise DataError(f"--jobs must be at least 1, got {a.jobs}")
+    if a.objective != "force-tracking" and a.kind != "inverse":
+        raise DataError(f"--objective {a.objective} applies to `tune inverse` only; drop it for `tune {a.kind}`")
     out = Path(a.out)
     fit, score, metric, hooks, source = SETUPS[a.kind](a)
     storage, desc = storage_from_url(a.storage, out)
-    name = a.study or f"{a.kind}-{source}"
-    study = open_study(name, storage, SPACES[a.kind], seed=a.seed, pruner=a.pruner, worker=a.worker_index,
+    space_key = "inverse_closed_loop" if a.objective == "closed-loop" else a.kind
+    name = a.study or (f"{a.kind}-closed-loop-{source}" if a.objective == "closed-loop" else f"{a.kind}-{source}")
+    # the trainer's early-stopping loss is not the closed-loop score, so it must not prune by it
+    pruner = "none" if a.objective == "closed-loop" and a.pruner is None else (a.pruner or "median")
+    study = open_study(name, storage, SPACES[space_key], seed=a.seed, pruner=pruner, worker=a.worker_index,
                        extra_attrs={"kind": a.kind, "metric": metric, "epochs": a.epochs})
     if not a.worker_only:
         n = recover_stale_trials(study)
         if n:
             print(f"marked {n} trial(s) of a killed run as failed; resuming", file=sys.stderr)
     log = (lambda s: None) if a.quiet else (lambda s: print(f"  [tune {a.kind}] {s}", file=sys.stderr, flush=True))
-    objective = make_objective(a.kind, fit, score, epochs=a.epochs, seed=a.seed)
+    objective = make_objective(space_key, fit, score, epochs=a.epochs, seed=a.seed)
     procs = []
     if a.jobs > 1 and not a.worker_only:
         argv = sys.argv[1:] if sys.argv and sys.argv[0].endswith(("__main__.py", "sysid-fit")) else []
@@ -240,6 +264,8 @@ def _write_best(a, best: dict[str, Any], hooks: dict[str, Any], summary: dict[st
     ns._search = {"summary": summary, "markdown": lambda out: _search_markdown(study, summary, metric, out)}
     if a.kind == "inverse":
         ns.lags, ns.lag_step, ns.i_max, ns.damper, ns.stride = best["lags"], best["lag_step"], None, a.damper, a.stride
+        ns.force_history = best.get("force_history", "desired")
+        ns.closed_loop_check = a.objective == "closed-loop"
         _narx.run_inverse(ns)
     elif a.kind == "reference":
         ns.f1, ns.amplitudes, ns.ratios, ns.cycles = a.f1, "1,2.5,4,6,8,10", "0.8,0.9,1.0,1.1,1.2,1.3,1.4", 1.0
@@ -305,7 +331,9 @@ def _search_markdown(study, summary: dict[str, Any], metric: str, out: Path) -> 
     lines = [
         f"Study `{summary['study']}` on `{summary['storage']}`: {summary['n_trials']} trials "
         f"({summary['n_complete']} complete, {summary['n_pruned']} pruned, {summary['n_failed']} failed). "
-        f"Objective: {metric} on the search-validation split (lower is better); seeded TPE sampler.",
+        f"Objective: {metric} "
+        + ("in closed loop on validation excitations (see Closed loop above)" if "closed-loop" in metric
+           else "on the search-validation split") + " (lower is better); seeded TPE sampler.",
         "",
         f"Best trial {summary['best_trial']}: {metric} = {summary['best_value']:.4g}.",
         "",

@@ -33,6 +33,9 @@ SPACES: dict[str, dict[str, Any]] = {
                 "lag_step": {"type": "categorical", "choices": [1, 2, 5]}, **_NET},
     "reference": {"lags": {"type": "int", "low": 3, "high": 8},
                   "lag_step": {"type": "categorical", "choices": [1, 5, 10, 20, 30]}, **_NET},
+    "inverse_closed_loop": {"lags": {"type": "int", "low": 1, "high": 6},
+                            "lag_step": {"type": "categorical", "choices": [1, 2, 5]},
+                            "force_history": {"type": "categorical", "choices": ["desired", "measured"]}, **_NET},
     "narx": {"max_lag": {"type": "int", "low": 1, "high": 6},
              "lag_step": {"type": "categorical", "choices": [1, 2, 4]}, **_NET},
 }

@@ -1,0 +1,120 @@
+"""Closed-loop validation of an inverse damper model: how much response it costs against the exact inverse.
+
+Offline force tracking (the predicted current replayed on a test record) does not rank inverse models by
+what matters in control: in the loop the desired force is often out of the damper's reach (right after each
+reversal, below the 0 A force), the network's inputs leave the training distribution, and its errors feed
+back through the structure. This module measures an inverse model where it is used:
+
+* the frame (default: REFERENCE.md section 5) with the MR damper driven by the inverse network tracking the
+  **ideal** F+NS law (:class:`~sysid.control.controllers.FNSNNInverse`, so the reference network plays no
+  part), against the same law realised by the exact Bouc-Wen inverse
+  (:class:`~sysid.control.controllers.ExactInverseFNS`, the best any inverse can do with this damper);
+* on validation excitations that are *not* the acceptance cases of :mod:`sysid.evaluate`: steady-state
+  harmonics at frequency ratios off the paper's 0.974 f1 (default 0.9, 1.05, 1.15, 1.27 f1 at the paper's
+  base acceleration) and Kanai-Tajimi random records with their own seeds (default 101, 102; the
+  evaluation's record uses another seed);
+* score: the mean over the excitations of ``x5(inverse network) / x5(exact inverse)`` (cycle-peak RMS of
+  the top-floor displacement for harmonics, RMS for random records). 1 means the network costs nothing;
+  an unstable or diverging loop scores ``inf``.
+
+The hyperparameter search uses the score (``python -m sysid.fit tune inverse --objective closed-loop``) and
+the inverse card reports it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from sysid._errors import DataError
+from sysid.control.calibration import calibrate
+from sysid.control.controllers import ExactInverseFNS, FNSNNInverse
+from sysid.control.excitation import kanai_tajimi, sweep
+from sysid.control.policy import MLPPolicy
+from sysid.control.simulate import ClosedLoop, harmonic_scenario, random_scenario
+from sysid.control.structure import ShearFrame, reference_frame
+
+__all__ = ["InverseValidation", "VALIDATION_RATIOS", "VALIDATION_SEEDS"]
+
+#: harmonic validation frequencies [omega / omega1]: off the paper's 0.974 f1 acceptance case
+VALIDATION_RATIOS = (0.9, 1.05, 1.15, 1.27)
+#: seeds of the random validation records (the evaluation's random record uses seed 20240607)
+VALIDATION_SEEDS = (101, 102)
+
+
+class InverseValidation:
+    """Closed-loop validation scenarios for inverse models, with the exact-inverse baseline computed once.
+
+    Parameters
+    ----------
+    frame : ShearFrame, optional
+        Default :func:`~sysid.control.structure.reference_frame`.
+    damper : ClassicBoucWen, optional
+        Damper in the loop (default the paper's Table 1).
+    ratios : sequence of float
+        Harmonic validation frequency ratios ``omega / omega1``.
+    seeds : sequence of int
+        Seeds of the random validation records.
+    random_duration : float
+        Length of each random record [s].
+    n_transient, n_measure : int
+        Harmonic transient and measured cycles.
+    gain : {"formula", "exact"}
+        F+NS gain (Main & Krenk formula or the exact eigenvalue optimum).
+    threads : int, optional
+        numba threads.
+    """
+
+    def __init__(self, frame: ShearFrame | None = None, damper: Any | None = None, *,
+                 ratios: Sequence[float] = VALIDATION_RATIOS, seeds: Sequence[int] = VALIDATION_SEEDS,
+                 random_duration: float = 40.0, n_transient: int = 30, n_measure: int = 6,
+                 gain: str = "formula", threads: int | None = None) -> None:
+        if not ratios and not seeds:
+            raise DataError("closed-loop validation needs at least one harmonic ratio or one random seed")
+        if gain not in ("formula", "exact"):
+            raise DataError(f"gain must be 'formula' or 'exact', got {gain!r}")
+        self.frame = reference_frame() if frame is None else frame
+        self.loop = ClosedLoop(self.frame, damper)
+        cal = calibrate(self.frame)
+        self.g = float(cal.g_opt_formula if gain == "formula" else cal.g_opt_exact)
+        self.ratios = tuple(float(r) for r in ratios)
+        self.seeds = tuple(int(s) for s in seeds)
+        self.n_transient, self.n_measure, self.threads = int(n_transient), int(n_measure), threads
+        self._harm = sweep(self.loop.omega1, self.ratios) if self.ratios else []
+        self._rand = [kanai_tajimi(random_duration, self.loop.dt, seed=s) for s in self.seeds]
+        self.labels = [f"harmonic {r:g} f1" for r in self.ratios] + [f"random seed {s}" for s in self.seeds]
+        self.baseline = self._x5(ExactInverseFNS(g=self.g))
+
+    def _x5(self, controller) -> np.ndarray:
+        scs = [harmonic_scenario(controller, e, n_transient=self.n_transient, n_measure=self.n_measure)
+               for e in self._harm]
+        scs += [random_scenario(controller, e) for e in self._rand]
+        out = []
+        for r, sc in zip(self.loop.run(scs, threads=self.threads), scs, strict=True):
+            m = r.metrics()
+            out.append(m["x5"] if sc.period > 0 else m["x5_rms"])
+        return np.array(out, dtype=float)
+
+    def evaluate(self, inverse: MLPPolicy, i_max: float = 2.0) -> dict[str, Any]:
+        """Score an inverse policy.
+
+        Returns
+        -------
+        dict
+            ``score`` (mean ratio, lower is better, ``inf`` when any response is not finite), ``max_ratio``,
+            and ``cases``: one row per excitation with ``x5`` of the network and of the exact inverse [m].
+        """
+        x5 = self._x5(FNSNNInverse(g=self.g, inverse_policy=inverse, i_max=i_max))
+        ratio = x5 / self.baseline
+        ok = bool(np.all(np.isfinite(ratio)))
+        return {
+            "score": float(ratio.mean()) if ok else math.inf,
+            "max_ratio": float(ratio.max()) if ok else math.inf,
+            "g": self.g,
+            "measure": "x5 of FNSNNInverse / x5 of ExactInverseFNS (cycle-peak RMS for harmonics, RMS for random)",
+            "cases": [{"excitation": lab, "x5": float(a), "x5_exact_inverse": float(b), "ratio": float(c)}
+                      for lab, a, b, c in zip(self.labels, x5, self.baseline, ratio, strict=True)],
+        }

@@ -1,0 +1,151 @@
+"""Closed-loop validation of inverse models and the force history their past force lags read in the loop."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sysid._errors import DataError
+from sysid.control import (
+    ClosedLoop,
+    ConstantCurrent,
+    ExactInverseFNS,
+    FNSNNInverse,
+    calibrate,
+    load_policy,
+    paper_harmonic,
+    reference_frame,
+    sweep,
+    with_force_history,
+)
+from sysid.control.simulate import harmonic_scenario
+from sysid.control.validation import VALIDATION_RATIOS, InverseValidation
+from sysid.evaluate.standin import standin_inverse
+
+
+@pytest.fixture(scope="module")
+def inv():
+    return standin_inverse(seed=0)
+
+
+@pytest.fixture(scope="module")
+def validation():
+    return InverseValidation(ratios=(0.9, 1.15), seeds=(101,), random_duration=15.0, n_transient=20, n_measure=3)
+
+
+def test_force_history_maps_only_the_past_lags(inv):
+    m = with_force_history(inv, "measured")
+    for a, b in zip(inv.features, m.features, strict=True):
+        if a.signal == "f":
+            assert b.signal == ("f_meas" if a.shift >= 1 else "f")  # lag 0 is always the desired force
+        else:
+            assert b == a
+    assert any(f.signal == "f_meas" for f in m.features)
+    back = with_force_history(m, "desired")
+    assert back.features == inv.features
+    assert inv.features != m.features  # the input policy is unchanged
+    with pytest.raises(DataError, match="force history must be one of"):
+        with_force_history(inv, "estimated")
+
+
+def test_force_history_changes_the_loop_only_through_the_past_lags(inv):
+    cl = ClosedLoop(reference_frame())
+    g = calibrate(cl.frame).g_opt_formula
+    exc = paper_harmonic()
+    m = with_force_history(inv, "measured")
+    # zero the weights of the past force lags: both histories must then give the same response
+    W0 = inv.layers[0][0].copy()
+    past = [j for j, f in enumerate(inv.features) if f.signal == "f" and f.shift >= 1]
+    W0[:, past] = 0.0
+    blind = dataclasses.replace(inv, layers=[(W0, inv.layers[0][1]), *inv.layers[1:]])
+    runs = [FNSNNInverse(g=g, inverse_policy=p) for p in (inv, m, blind, with_force_history(blind, "measured"))]
+    x5 = [r.metrics()["x5"] for r in cl.run([harmonic_scenario(c, exc, n_transient=20, n_measure=3) for c in runs])]
+    assert x5[2] == x5[3]  # the channel switch touches nothing but the past force lags
+    assert abs(x5[0] - x5[1]) > 1e-6 * x5[0]  # and with them, the measured force really is fed
+
+
+def test_validation_avoids_the_acceptance_frequency():
+    ratio = paper_harmonic().omega / ClosedLoop(reference_frame()).omega1
+    assert min(abs(r - ratio) for r in VALIDATION_RATIOS) > 0.05
+
+
+def test_validation_baseline_is_the_exact_inverse(validation):
+    cl = validation.loop
+    exc = sweep(cl.omega1, (0.9, 1.15))
+    direct = [r.metrics()["x5"] for r in cl.run([harmonic_scenario(ExactInverseFNS(g=validation.g), e,
+                                                                    n_transient=20, n_measure=3) for e in exc])]
+    assert validation.baseline[:2] == pytest.approx(direct, rel=1e-12)
+    assert validation.labels == ["harmonic 0.9 f1", "harmonic 1.15 f1", "random seed 101"]
+
+
+def test_validation_ranks_a_trained_inverse_above_a_constant_current(validation, inv):
+    """A trained inverse costs little against the exact inverse; 0 A (a passive-off damper) costs a lot.
+
+    At resonance the 0 A damper gives about 150 mm against the exact inverse's 19 mm (REFERENCE.md section 6); off
+    resonance (0.9 and 1.15 f1 here) and over a short random record the gap is smaller, about 1.7x on average,
+    so the bound is 1.3x and at least 0.4 above the trained network; the stand-in network is within 50% of the
+    exact inverse everywhere.
+    """
+    good = validation.evaluate(inv)
+    zero = validation.evaluate(with_force_history(inv, "desired"), i_max=1e-9)  # current clipped to ~0 A
+    assert 0.5 < good["score"] < 1.5 and good["max_ratio"] < 1.5
+    assert zero["score"] > max(1.3, good["score"] + 0.4)
+    assert good == validation.evaluate(inv)  # deterministic
+    assert len(good["cases"]) == 3 and all(c["x5"] > 0 for c in good["cases"])
+    # a 0 A current everywhere is the passive-off damper: same responses as ConstantCurrent(0)
+    off = validation._x5(ConstantCurrent(current=0.0))
+    assert np.allclose([c["x5"] for c in zero["cases"]], off, rtol=1e-3)
+
+
+def test_validation_refuses_bad_settings():
+    with pytest.raises(DataError, match="at least one"):
+        InverseValidation(ratios=(), seeds=())
+    with pytest.raises(DataError, match="gain"):
+        InverseValidation(gain="best")
+
+
+def _tiny_tune(out, *extra):
+    return [sys.executable, "-m", "sysid.fit", "tune", "inverse", "--dataset", "rotary_mr", "--damper", "table1",
+            "--objective", "closed-loop", "--trials", "2", "--epochs", "4", "--stride", "64", "--seed", "3",
+            "--quiet", "--out", str(out), *extra]
+
+
+def test_closed_loop_search_writes_a_model_that_reproduces_its_trial(tmp_path):
+    r = subprocess.run(_tiny_tune(tmp_path / "t"), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    card = json.loads((tmp_path / "t" / "model" / "card.json").read_text())
+    s, cl = card["search"], card["closed_loop"]
+    assert s["study"] == "inverse-closed-loop-rotary_mr"
+    assert cl["force_history"] == s["best_params"]["force_history"]
+    # the final model is retrained with the trial's seed and parameters: same closed-loop score
+    assert cl["validation"]["score"] == pytest.approx(s["best_value"], rel=1e-9)
+    pol = load_policy(tmp_path / "t" / "model", role="inverse")
+    has_meas = any(f.signal == "f_meas" for f in pol.features)
+    assert has_meas == (cl["force_history"] == "measured")
+    md = (tmp_path / "t" / "model" / "model_card.md").read_text()
+    assert "## Closed loop" in md and "exact inverse" in md
+
+
+def test_closed_loop_objective_is_refused_for_other_searches(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "sysid.fit", "tune", "reference", "--objective", "closed-loop",
+                        "--trials", "1", "--out", str(tmp_path / "r")], capture_output=True, text=True, timeout=300)
+    assert r.returncode != 0
+    assert "applies to `tune inverse` only" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_inverse_cli_records_the_force_history(tmp_path):
+    out = tmp_path / "inv"
+    r = subprocess.run([sys.executable, "-m", "sysid.fit", "inverse", "--dataset", "rotary_mr", "--epochs", "3",
+                        "--stride", "64", "--force-history", "measured", "--quiet", "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((out / "card.json").read_text())["closed_loop"] == {"force_history": "measured"}
+    pol = load_policy(out, role="inverse")
+    assert [f.shift for f in pol.features if f.signal == "f_meas"] and \
+        [f.shift for f in pol.features if f.signal == "f"] == [0]
