@@ -166,3 +166,32 @@ def test_ci_runs_the_readme_commands():
     assert "pytest" in test_cmd
     assert test_cmd in (root / ".ci" / "run").read_text()
     assert "fresh-machine-check" in (root / ".ci" / "run").read_text()
+
+
+def test_readme_headline_numbers_are_the_committed_results():
+    """Every number of the README's headline closed-loop table and acceptance list is read from the committed
+    ``reports/closed-loop/results.json`` (to the printed precision), so the README cannot go stale silently."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    res = json.loads((root / "reports" / "closed-loop" / "results.json").read_text())
+    text = (root / "README.md").read_text().split("## Headline results", 1)[1].split("## A 5-minute tour", 1)[0]
+    rows = {
+        "optimal viscous damper (ideal force)": "passive_viscous", "MR damper at 0 A": "passive_off",
+        "MR damper at constant current (tuned)": "passive_on", "MR + inverse NN tracking viscous": "mr_viscous",
+        "**NN-MRC** (reference NN -> inverse NN -> MR)": "nn_mrc", "ideal friction + negative stiffness": "ideal_fns",
+        "MR + exact model inverse tracking F+NS": "exact_inverse_fns", "clipped-optimal (Dyke 1996)": "clipped_optimal",
+    }
+    seen = 0
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] in rows:
+            k = rows[cells[0]]
+            want = [1e3 * res["harmonic"][k]["x5"], 1e3 * res["sweep"][k]["x5_peak"], 1e3 * res["random"][k]["x5_rms"]]
+            got = [float(cells[1]), float(cells[3]), float(cells[4])]
+            assert got == pytest.approx(want, abs=0.051), (cells[0], got, want)
+            seen += 1
+    assert seen == len(rows)
+    for c in res["acceptance"]["criteria"]:
+        line = f"{'PASS' if c['pass'] else '**FAIL**'}: {c['name']} (ratio {c['ratio']:.3f})"
+        assert line in text, line

@@ -38,7 +38,9 @@ Inverse realisations (REFERENCE.md section 2). When ``f_des`` opposes the veloci
 dissipative, the damper cannot push) the current is zero. Otherwise
 
 * the **inverse network** (:class:`~sysid.control.policy.MLPPolicy`, paper eq. 6: inputs
-  ``|xdot(k..k-3)|, |f_des(k..k-3)|``) gives the current, clipped to ``[0, i_max]``;
+  ``|xdot(k..k-3)|, |f_des(k..k-3)|``) gives the current, clipped to ``[0, i_max]``; its past force lags read
+  the past desired forces or, for a network prepared by :func:`~sysid.control.policy.with_force_history`
+  with ``"measured"``, the past measured damper forces (lag 0 is always ``f_des``);
 * the **exact inverse** solves ``alpha(u) z + c0(u) xdot = f_des`` for the effective current ``u`` in
   ``[0, i_max]`` with the damper's true ``z`` state (the smallest root of the cubic, else the ``u`` of least
   force error) and commands ``i = u`` (``lag_compensation=False``, default) or, with
