@@ -46,11 +46,12 @@ def test_quick_closed_loop_acceptance_sweep(quick_reports):
     assert res["sweep"]["nn_mrc"]["x5_peak"] < 0.95 * res["sweep"]["passive_viscous"]["x5_peak"]
 
 
-@pytest.mark.xfail(strict=False, reason="known miss (issue 6 note): on the harmonic case NN-MRC with the LM-trained "
-                   "networks reaches about 0.85-0.95 of viscous and 1.1-1.2x the exact-inverse F+NS controller; the "
-                   "report's diagnosis attributes it to the inverse network's force tracking")
 def test_quick_closed_loop_acceptance_harmonic(quick_reports):
-    """Issue 6 acceptance on the --quick run, harmonic criteria (x5 <= 0.85 viscous; within 10% of exact inverse)."""
+    """Issue 6 acceptance on the --quick run, harmonic criteria (x5 <= 0.85 viscous; within 10% of exact inverse).
+
+    The quick run's inverse search (3 trials, 15 epochs, scored in closed loop off the acceptance cases) gave
+    x5 = 20.0 mm here: 0.808 of viscous and 1.05 of the exact inverse, against limits 0.85 and 1.10.
+    """
     _, crit = _criteria(quick_reports)
     harm = {n: c for n, c in crit.items() if n.startswith("harmonic x5")}
     assert len(harm) == 2
