@@ -268,6 +268,50 @@ def test_two_workers_share_a_journal_exactly(data, tmp_path):
     assert s["n_trials"] == n and s["n_complete"] + s["n_pruned"] + s["n_failed"] == n
 
 
+def _gone(pid: int) -> bool:
+    """The process has exited (a zombie counts: an un-reaped orphan in a container without init)."""
+    stat = Path(f"/proc/{pid}/stat")
+    try:
+        return stat.read_text().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
+def test_workers_stop_when_the_jobs_process_is_killed(data, tmp_path):
+    """SIGKILL on the ``--jobs 2`` process also ends its worker (no orphan finishes the budget alone), and the
+    same command resumes the study to exactly N trials."""
+    out, n = tmp_path / "orphan", 80
+    journal = out / "study.journal"
+    cmd = narx_cmd(data, out, "--jobs", "2", trials=n, study="orphan")
+    proc = start_cli(cmd)
+
+    def read():
+        return journal_trials(journal, "orphan")
+
+    # hold the main process inside a trial until its worker runs one of its own, then SIGKILL it
+    freeze_inside_trial(proc, read, min_finished=2, lock=Path(f"{journal}.lock"))
+    trials = wait_for(lambda ts: any(t.user_attrs.get("pid") not in (None, proc.pid) for t in ts), read,
+                      what="the worker's first trial")
+    worker = next(t.user_attrs["pid"] for t in trials if t.user_attrs.get("pid") not in (None, proc.pid))
+    at_kill = sum(t.state in FINISHED for t in read())
+    proc.kill()
+    proc.communicate()
+    deadline = time.monotonic() + 30
+    while not _gone(worker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _gone(worker), "the worker outlived the --jobs process"
+    left = read()
+    # the worker stopped after the trial it was in, instead of finishing the budget alone (which takes a few
+    # seconds here and would leave n - 1 finished trials: all but the killed process's own)
+    finished = sum(t.state in FINISHED for t in left)
+    assert finished < n - 1, (at_kill, finished)
+    r = run_cli([c for c in cmd if c not in ("--jobs", "2")])
+    assert r.returncode == 0, r.stderr[-3000:]
+    stale = [t for t in left if t.state == TrialState.RUNNING]
+    assert [t.user_attrs["pid"] for t in stale] == [proc.pid]  # the worker left no trial running
+    assert_exact_study(read(), n, failed=(stale[0].number,))
+
+
 # ------------------------------------------------------------------------------------------------
 # (c) two independent processes on a real PostgreSQL server
 # ------------------------------------------------------------------------------------------------

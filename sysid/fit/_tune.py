@@ -40,6 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--worker-only", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--worker-index", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--parent-pid", type=int, default=0, help=argparse.SUPPRESS)
     # data (inverse / narx)
     p.add_argument("--dataset", default=None, choices=["rotary_mr", "utfsm_mts"], help="bundled damper campaign")
     p.add_argument("--data", nargs="+", default=None, help="training files")
@@ -198,6 +199,29 @@ def _worker_argv(argv: list[str], index: int) -> list[str]:
     return [sys.executable, "-m", "sysid.fit", *out, "--jobs", "1", "--worker-only", "--worker-index", str(index)]
 
 
+def _parent_watch(parent: int, poll: float = 0.5):
+    """A ``should_stop`` for a local worker: True once the ``--jobs`` process that started it is gone.
+
+    The worker then ends after its current trial (even when the ``--jobs`` process was SIGKILLed), instead of
+    finishing the budget alone; re-running the command resumes the study.
+    """
+    import threading
+    import time
+
+    gone = threading.Event()
+
+    def watch() -> None:
+        while not gone.is_set():
+            time.sleep(poll)
+            if os.getppid() != parent:
+                print("tune worker: the --jobs process that started this worker is gone; stopping after the "
+                      "current trial (re-run the command to resume)", file=sys.stderr, flush=True)
+                gone.set()
+
+    threading.Thread(target=watch, name="sysid-parent-watch", daemon=True).start()
+    return gone.is_set
+
+
 def run(a: argparse.Namespace) -> int:
     """Run (or resume) the search, then retrain the best trial and write its card."""
     from sysid.search.objectives import SPACES, make_objective
@@ -209,6 +233,7 @@ def run(a: argparse.Namespace) -> int:
         raise DataError(f"--jobs must be at least 1, got {a.jobs}")
     if a.objective != "force-tracking" and a.kind != "inverse":
         raise DataError(f"--objective {a.objective} applies to `tune inverse` only; drop it for `tune {a.kind}`")
+    should_stop = _parent_watch(a.parent_pid) if a.worker_only and a.parent_pid else None
     out = Path(a.out)
     fit, score, metric, hooks, source = SETUPS[a.kind](a)
     storage, desc = storage_from_url(a.storage, out)
@@ -232,9 +257,9 @@ def run(a: argparse.Namespace) -> int:
         env = dict(os.environ)
         env.setdefault("OMP_NUM_THREADS", "1")
         for k in range(1, a.jobs):
-            procs.append(subprocess.Popen(_worker_argv(argv, k), env=env))
+            procs.append(subprocess.Popen([*_worker_argv(argv, k), "--parent-pid", str(os.getpid())], env=env))
     try:
-        optimize(study, objective, a.trials, timeout=a.timeout, progress=log)
+        optimize(study, objective, a.trials, timeout=a.timeout, progress=log, should_stop=should_stop)
     finally:
         for p in procs:
             p.wait()

@@ -311,8 +311,12 @@ def optimize(
     *,
     timeout: float | None = None,
     progress: Callable[[str], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> None:
     """Run trials until the study holds ``n_trials`` trials (all workers together) or timeout.
+
+    ``should_stop()``, when given, is asked before each new trial; True ends this worker there (between
+    trials, so nothing is left half written or RUNNING).
 
     A new trial is created only while the study holds fewer than ``n_trials`` trials (finished or running,
     counted under a lock shared by all workers), so parallel workers end with exactly ``n_trials`` trials,
@@ -360,6 +364,8 @@ def optimize(
     def create_within_budget(study_id: int, template_trial: Any = None) -> int:
         if template_trial is not None:  # enqueued / added trials are the caller's own business
             return create(study_id, template_trial)
+        if should_stop is not None and should_stop():
+            raise _BudgetReached
         with _trial_creation_lock(study):
             if len(storage.get_all_trials(study_id, deepcopy=False)) >= n_trials:
                 raise _BudgetReached
