@@ -126,3 +126,34 @@ fig.tight_layout()
 plt.show()
 for line in acc.get("why") or []:
     print("-", line)
+
+# %% [markdown]
+# ## Where NN-MRC loses against the exact inverse: the error split
+#
+# Four realisations of the same F+NS idea on the harmonic case: the exact Bouc-Wen inverse with the ideal law
+# (the best this damper can do), the inverse network with the ideal law (`fns_nn_inverse`: the inverse
+# network's cost), the full NN-MRC (reference network too) and, when present, the NN-MRC with the inverse
+# network's past force lags fed the other force history (`nn_mrc_other_history`: desired vs measured force).
+
+# %%
+diag = res.get("diagnostics", {})
+split = {"exact inverse + ideal law": res["harmonic"]["exact_inverse_fns"]["x5"]}
+if "fns_nn_inverse" in diag:
+    split["inverse NN + ideal law"] = diag["fns_nn_inverse"]["harmonic"]["x5"]
+split["NN-MRC"] = res["harmonic"]["nn_mrc"]["x5"]
+if "nn_mrc_other_history" in diag:
+    o = diag["nn_mrc_other_history"]["harmonic"]
+    split[f"NN-MRC, {o['variant'].rsplit('_', 1)[-1]} force history"] = o["x5"]
+viscous = res["harmonic"]["passive_viscous"]["x5"]
+fig, ax = plt.subplots(figsize=(9, 3.2))
+names = list(split)
+ax.barh(names, [1e3 * v for v in split.values()], color=[f"C{k}" for k in range(len(names))])
+ax.axvline(1e3 * viscous, color="k", ls="--", lw=1, label=f"optimal viscous {1e3 * viscous:.1f} mm")
+ax.axvline(0.85e3 * viscous, color="C3", ls=":", lw=1, label="acceptance: 0.85 x viscous")
+ax.invert_yaxis()
+ax.set(xlabel="harmonic x5 [mm]", title="error split (harmonic case)")
+ax.legend(fontsize=8, loc="lower right")
+fig.tight_layout()
+plt.show()
+for line in acc.get("diagnosis") or []:
+    print("-", line)
