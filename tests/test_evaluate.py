@@ -64,6 +64,30 @@ def test_acceptance_is_computed(report):
         assert acc["why"], "a failed acceptance must say why"
 
 
+def test_acceptance_caveats_flag_a_pass_for_the_wrong_reason(report):
+    """A verdict is flagged when the reference network does not follow the F+NS law on the NN-MRC trajectory or
+    the response is not periodic (the criteria alone would still pass such a controller)."""
+    import copy
+
+    from sysid.evaluate import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD, _acceptance
+
+    res, _ = report
+    base = copy.deepcopy(res)
+    base["diagnostics"]["reference_network"]["error_rel_rms"] = 0.5 * CAVEAT_REFERENCE_DEVIATION
+    base["harmonic"]["nn_mrc"]["x5_spread"] = 0.0
+    base["sweep"]["nn_mrc"]["max_spread"] = 0.5 * CAVEAT_SPREAD
+    assert _acceptance(base)["caveats"] == []
+    bad = copy.deepcopy(base)
+    bad["diagnostics"]["reference_network"]["error_rel_rms"] = 1.47
+    cav = _acceptance(bad)["caveats"]
+    assert len(cav) == 1 and "147% RMS" in cav[0] and "does not realise the F+NS design" in cav[0]
+    bad["sweep"]["nn_mrc"]["max_spread"] = 0.53
+    cav = _acceptance(bad)["caveats"]
+    assert len(cav) == 2 and "not periodic" in cav[1] and "53%" in cav[1]
+    assert _acceptance(bad)["criteria"] == _acceptance(base)["criteria"]  # caveats never change the verdict
+    assert "caveats" in res["acceptance"]
+
+
 def test_report_files(report):
     res, out = report
     for f in ("results.json", "table.md", "README.md", "frequency_response.png", "loops_nn_mrc.png",

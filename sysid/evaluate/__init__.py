@@ -63,6 +63,8 @@ from sysid.control.structure import ShearFrame, reference_frame
 from sysid.models.bouc_wen import ClassicBoucWen
 
 __all__ = [
+    "CAVEAT_REFERENCE_DEVIATION",
+    "CAVEAT_SPREAD",
     "CONTROLLER_KEYS",
     "PAPER_TABLE",
     "REFERENCE_X5",
@@ -225,6 +227,12 @@ def _families(cal: Calibration, frame: ShearFrame, inverse: MLPPolicy, reference
             f"g_exact_{other}": NNMRC(g=ge, reference_policy=reference, inverse_policy=alt,
                                       name="nn_mrc_other_history")}, nt, info={"force_history": other})
     return fam, diag
+
+
+#: acceptance caveat thresholds: reference-network deviation from the ideal law (relative RMS) and per-cycle
+#: spread of the NN-MRC x5 peaks (fraction of J) above which a verdict is flagged as not trustworthy
+CAVEAT_REFERENCE_DEVIATION = 0.5
+CAVEAT_SPREAD = 0.2
 
 
 def _force_history_name(other_entry: dict) -> str:
@@ -545,7 +553,19 @@ def _acceptance(res: dict) -> dict:
         why.append(f"over the sweep the NN-MRC response is not periodic at some frequencies (largest spread of the "
                    f"per-cycle x5 peaks {100 * S['nn_mrc']['max_spread']:.0f}% of J)")
     all_pass = bool(all(c["pass"] for c in crit))
+    # caveats: the criteria can pass for the wrong reason (a reference network that does not realise the F+NS
+    # law, an erratic response); say so next to the verdict
+    caveats = []
+    if refnet is not None and refnet > CAVEAT_REFERENCE_DEVIATION:
+        caveats.append(f"the reference network's force differs from the ideal F+NS law by {100 * refnet:.0f}% RMS on "
+                       f"the NN-MRC trajectory (> {100 * CAVEAT_REFERENCE_DEVIATION:.0f}%): this NN-MRC does not "
+                       "realise the F+NS design, so its numbers are those of another, unplanned controller")
+    spread = max(H["nn_mrc"].get("x5_spread", 0), S["nn_mrc"].get("max_spread", 0))
+    if spread > CAVEAT_SPREAD:
+        caveats.append(f"the NN-MRC response is not periodic (per-cycle x5 peaks spread by up to {100 * spread:.0f}% "
+                       f"of J, > {100 * CAVEAT_SPREAD:.0f}%): the cycle-peak measures depend on the window")
     return {"criteria": crit, "all_pass": all_pass, "why": [] if all_pass else why, "diagnosis": why,
+            "caveats": caveats,
             "references": {"viscous_harmonic_x5": visc, "viscous_sweep_peak": visc_s,
                            "passive_on_sweep_peak": on_s, "exact_inverse_fns_harmonic_x5": ex}}
 

@@ -67,7 +67,8 @@ def _run(args: argparse.Namespace) -> int:
     print("harmonic x5 [mm]: " + ", ".join(f"{k} {1e3 * v['x5']:.2f}" for k, v in H.items()))
     print("sweep peak x5 [mm]: " + ", ".join(f"{k} {1e3 * v['x5_peak']:.2f}" for k, v in res["sweep"].items()))
     print(f"acceptance: {'all pass' if acc['all_pass'] else 'FAIL'} "
-          f"({sum(c['pass'] for c in acc['criteria'])}/{len(acc['criteria'])})")
+          f"({sum(c['pass'] for c in acc['criteria'])}/{len(acc['criteria'])})"
+          + (f"; {len(acc['caveats'])} caveat(s), see table.md" if acc.get("caveats") else ""))
     print(f"wrote {args.out}/results.json, table.md, README.md and {len(res['figures'])} figures "
           f"in {time.perf_counter() - t0:.1f} s")
     return 0

@@ -110,6 +110,10 @@ def tables_body(res: dict) -> str:
         parts += ["Why the NN-MRC misses:", ""] + [f"- {w}" for w in res["acceptance"]["why"]] + [""]
     else:
         parts += ["Diagnosis (all criteria pass):", ""] + [f"- {w}" for w in res["acceptance"]["diagnosis"]] + [""]
+    caveats = res["acceptance"].get("caveats") or []
+    parts += (["**Caveats** (the verdict above may not be trustworthy):", ""] + [f"- {w}" for w in caveats] + [""]
+              if caveats else ["Caveats: none (the reference network follows the F+NS law on the NN-MRC trajectory "
+                               "and the response is periodic).", ""])
     parts += ["## All controllers", "", all_table(res), ""]
     return "\n".join(parts)
 

@@ -234,6 +234,8 @@ def write_index(out: Path, todo: list[Stage], *, quick: bool) -> None:
             for cr in acc.get("criteria", []):
                 lines.append(f"- {'PASS' if cr['pass'] else 'FAIL'}: {cr.get('name', cr.get('criterion', ''))} "
                              f"(ratio {_f(cr.get('ratio'), 3)})")
+            for cav in acc.get("caveats", []):
+                lines.append(f"- **caveat**: {cav}")
         lines += ["", "Full table: [closed-loop/table.md](closed-loop/table.md)", ""]
         figs = res.get("figures", [])
         if figs:
