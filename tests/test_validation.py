@@ -24,8 +24,8 @@ from sysid.control import (
     with_force_history,
 )
 from sysid.control.simulate import harmonic_scenario
-from sysid.control.validation import VALIDATION_RATIOS, InverseValidation
-from sysid.evaluate.standin import standin_inverse
+from sysid.control.validation import VALIDATION_RATIOS, InverseValidation, ReferenceValidation, law_deviation
+from sysid.evaluate.standin import standin_inverse, standin_reference
 
 
 @pytest.fixture(scope="module")
@@ -149,3 +149,52 @@ def test_inverse_cli_records_the_force_history(tmp_path):
     pol = load_policy(out, role="inverse")
     assert [f.shift for f in pol.features if f.signal == "f_meas"] and \
         [f.shift for f in pol.features if f.signal == "f"] == [0]
+
+
+# ------------------------------------------------------------------------------------------------
+# reference network in closed loop
+# ------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ref_validation():
+    return ReferenceValidation(ratios=(1.05,), seeds=(101,), random_duration=15.0, n_transient=20, n_measure=3)
+
+
+def test_law_deviation_of_the_ideal_law_is_zero(ref_validation):
+    """The ideal F+NS law through the exact inverse (energy estimate) deviates from itself by rounding only."""
+    cl = ref_validation.loop
+    r = cl.run([harmonic_scenario(ExactInverseFNS(g=ref_validation.g), sweep(cl.omega1, (1.05,))[0],
+                                  n_transient=20, n_measure=3, record=True)])[0]
+    assert law_deviation(r, ref_validation.g, cl.omega1) < 1e-9
+    with pytest.raises(DataError, match="recorded run"):
+        law_deviation(cl.run([harmonic_scenario(ExactInverseFNS(g=ref_validation.g), sweep(cl.omega1, (1.05,))[0],
+                                                n_transient=1, n_measure=1)])[0], ref_validation.g, cl.omega1)
+
+
+def test_reference_validation_separates_a_good_network_from_a_wrong_one(ref_validation):
+    """The stand-in network follows the law in the loop; the same network with its output sign flipped (a
+    force that opposes dissipation, which the damper turns into 0 A) deviates by far more than the 50% caveat
+    threshold of the evaluation."""
+    from sysid.evaluate import CAVEAT_REFERENCE_DEVIATION
+
+    ref = standin_reference(ref_validation.loop.omega1, seed=0)
+    good = ref_validation.evaluate(ref)
+    assert good["law_deviation"] < CAVEAT_REFERENCE_DEVIATION and good["spread"] < 0.05
+    assert 0.8 < good["x5_ratio"] < 1.25
+    (W, b) = ref.layers[-1]
+    flipped = dataclasses.replace(ref, layers=[*ref.layers[:-1], (-W, -b)])
+    bad = ref_validation.evaluate(flipped)
+    assert bad["law_deviation"] > 2 * CAVEAT_REFERENCE_DEVIATION
+    assert [c["excitation"] for c in bad["cases"]] == ["harmonic 1.05 f1", "random seed 101"]
+
+
+def test_reference_cli_closed_loop_check(tmp_path):
+    out = tmp_path / "ref"
+    r = subprocess.run([sys.executable, "-m", "sysid.fit", "reference", "--epochs", "5", "--stride", "8",
+                        "--closed-loop-check", "--quiet", "--out", str(out)], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    v = json.loads((out / "card.json").read_text())["closed_loop"]["validation"]
+    assert len(v["cases"]) == len(VALIDATION_RATIOS) + 2 and np.isfinite(v["law_deviation"])
+    assert "## Closed loop" in (out / "model_card.md").read_text()

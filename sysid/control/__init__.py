@@ -24,6 +24,7 @@ from sysid.control.controllers import (
     IdealFNS,
     NoDamper,
     PassiveViscous,
+    ReferenceNNExactInverse,
     ViscousNNInverse,
 )
 from sysid.control.excitation import Harmonic, SampledExcitation, kanai_tajimi, paper_harmonic, sweep
@@ -68,6 +69,7 @@ __all__ = [
     "ModalResponse",
     "NoDamper",
     "PassiveViscous",
+    "ReferenceNNExactInverse",
     "SampledExcitation",
     "Scenario",
     "ScenarioResult",

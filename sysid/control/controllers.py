@@ -17,6 +17,9 @@ FNSNNInverse           F+NS                        MR damper, inverse network (d
 ClippedOptimal         f_c = -K s (LQR)            MR damper, on/off i = i_max H((f_c - f) f)  (Dyke 1996)
 =====================  ==========================  ===========================================================
 
+:class:`ReferenceNNExactInverse` (the reference network's force through the exact inverse) is the
+diagnostic that isolates the reference network, as :class:`FNSNNInverse` isolates the inverse network.
+
 Sign convention (as in :mod:`sysid.control.structure`): ``f`` is the damper force in the damper's own
 convention, positive with the damper extension rate (``f xdot > 0`` dissipates); it acts on the frame as
 ``-w f``. The damper motion is ``x = w^T x_floors`` (floor 1 for the reference frame).
@@ -81,6 +84,7 @@ __all__ = [
     "NNMRC",
     "NoDamper",
     "PassiveViscous",
+    "ReferenceNNExactInverse",
     "ViscousNNInverse",
 ]
 
@@ -437,6 +441,51 @@ class ExactInverseFNS(Controller):
     def describe(self) -> str:
         lc = ", lag-compensated" if self.lag_compensation else ""
         return f"MR + exact Bouc-Wen inverse tracking F+NS, g = {self.g:.0f} N/m, Ahat: {self.amplitude}{lc}"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ReferenceNNExactInverse(Controller):
+    """The reference network's force realised by the exact Bouc-Wen inverse (diagnostic / validation).
+
+    Separates the reference network from the inverse network: compare with :class:`ExactInverseFNS` (same
+    realisation, ideal law) and :class:`NNMRC` (same law, inverse network).
+
+    Parameters
+    ----------
+    g : float
+        F+NS gain [N/m].
+    reference_policy : MLPPolicy
+        Reference network ``(x, xdot) lags -> f_ref / g`` [m].
+    i_max : float
+        Current limit [A].
+    """
+
+    g: float = 4425.0
+    reference_policy: MLPPolicy | None = None
+    i_max: float = I_MAX
+    name: str = "reference_exact_inverse"
+    law: ClassVar[int] = LAW_REFNN
+    realisation: ClassVar[int] = REAL_MR_EXACT
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.reference_policy, MLPPolicy):
+            raise DataError(
+                f"{self.name}: reference_policy must be an MLPPolicy (got "
+                f"{type(self.reference_policy).__name__}); load one with sysid.control.load_policy(folder)"
+            )
+        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
+        object.__setattr__(self, "i_max", _positive("i_max", self.i_max, "A"))
+
+    @property
+    def reference(self) -> MLPPolicy:
+        return self.reference_policy
+
+    def _fill(self, p):
+        p[P_G] = self.g
+        p[P_IMAX] = self.i_max
+
+    def describe(self) -> str:
+        return f"MR + exact Bouc-Wen inverse tracking g x reference NN, g = {self.g:.0f} N/m"
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

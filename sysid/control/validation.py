@@ -19,6 +19,13 @@ back through the structure. This module measures an inverse model where it is us
 
 The hyperparameter search uses the score (``python -m sysid.fit tune inverse --objective closed-loop``) and
 the inverse card reports it.
+
+:class:`ReferenceValidation` does the same for the reference (F+NS) network: its force realised by the exact
+inverse (:class:`~sysid.control.controllers.ReferenceNNExactInverse`) on the same excitations, with
+``law_deviation`` (relative RMS of ``g NN_ref`` against the ideal law ``(g/2)(Ahat sgn(xdot) - x)`` on the
+loop's own trajectory), the x5 ratio to the ideal law through the same exact inverse, and the per-cycle
+spread of the harmonic responses. Offline accuracy does not guarantee any of them: a network can fit its
+harmonic training grid well and still leave the law on the trajectories the damped frame really follows.
 """
 
 from __future__ import annotations
@@ -31,13 +38,13 @@ import numpy as np
 
 from sysid._errors import DataError
 from sysid.control.calibration import calibrate
-from sysid.control.controllers import ExactInverseFNS, FNSNNInverse
+from sysid.control.controllers import ExactInverseFNS, FNSNNInverse, ReferenceNNExactInverse
 from sysid.control.excitation import kanai_tajimi, sweep
 from sysid.control.policy import MLPPolicy
 from sysid.control.simulate import ClosedLoop, harmonic_scenario, random_scenario
 from sysid.control.structure import ShearFrame, reference_frame
 
-__all__ = ["InverseValidation", "VALIDATION_RATIOS", "VALIDATION_SEEDS"]
+__all__ = ["InverseValidation", "ReferenceValidation", "VALIDATION_RATIOS", "VALIDATION_SEEDS", "law_deviation"]
 
 #: harmonic validation frequencies [omega / omega1]: off the paper's 0.974 f1 acceptance case
 VALIDATION_RATIOS = (0.9, 1.05, 1.15, 1.27)
@@ -117,4 +124,69 @@ class InverseValidation:
             "measure": "x5 of FNSNNInverse / x5 of ExactInverseFNS (cycle-peak RMS for harmonics, RMS for random)",
             "cases": [{"excitation": lab, "x5": float(a), "x5_exact_inverse": float(b), "ratio": float(c)}
                       for lab, a, b, c in zip(self.labels, x5, self.baseline, ratio, strict=True)],
+        }
+
+
+def law_deviation(result: Any, g: float, omega1: float) -> float:
+    """Relative RMS of the desired force against the ideal F+NS law on a recorded run's measurement window.
+
+    ``|| f_des - (g/2)(Ahat sgn(xdot) - x) || / || (g/2)(Ahat sgn(xdot) - x) ||`` with
+    ``Ahat = sqrt(x^2 + (xdot/omega1)^2)`` (REFERENCE.md section 3), ``x, xdot`` the damper motion.
+
+    Parameters
+    ----------
+    result : ScenarioResult
+        A run with ``record=True``.
+    g : float
+        F+NS gain [N/m].
+    omega1 : float
+        Frequency of the amplitude estimate [rad/s].
+    """
+    R = result.response
+    if R is None:
+        raise DataError("law_deviation needs a recorded run (scenario record=True)")
+    t0, t1 = result.scenario.window
+    sel = (R.time >= t0) & (R.time < t1)
+    x, v = R.damper_x[sel], R.damper_v[sel]
+    ideal = 0.5 * g * (np.sqrt(x**2 + (v / omega1) ** 2) * np.sign(v) - x)
+    return float(np.sqrt(np.mean((R.force_des[sel] - ideal) ** 2)) / max(np.sqrt(np.mean(ideal**2)), 1e-12))
+
+
+class ReferenceValidation(InverseValidation):
+    """Closed-loop validation of a reference (F+NS) network, realised by the exact inverse (module docstring).
+
+    Same parameters as :class:`InverseValidation`.
+    """
+
+    def evaluate(self, reference: MLPPolicy, i_max: float = 2.0) -> dict[str, Any]:  # type: ignore[override]
+        """Check a reference policy.
+
+        Returns
+        -------
+        dict
+            ``law_deviation`` (largest over the excitations), ``x5_ratio`` (mean of x5 against the ideal law
+            through the same exact inverse), ``spread`` (largest per-cycle spread of the harmonic x5 peaks, as
+            a fraction of J), and one row per excitation in ``cases``.
+        """
+        ctl = ReferenceNNExactInverse(g=self.g, reference_policy=reference, i_max=i_max)
+        scs = [harmonic_scenario(ctl, e, n_transient=self.n_transient, n_measure=self.n_measure, record=True)
+               for e in self._harm]
+        scs += [random_scenario(ctl, e, record=True) for e in self._rand]
+        cases = []
+        for lab, r, sc, base in zip(self.labels, self.loop.run(scs, threads=self.threads), scs, self.baseline,
+                                    strict=True):
+            m = r.metrics()
+            x5 = m["x5"] if sc.period > 0 else m["x5_rms"]
+            dev = law_deviation(r, self.g, self.loop.omega1)
+            cases.append({"excitation": lab, "x5": float(x5), "x5_ideal_law": float(base), "ratio": float(x5 / base),
+                          "law_deviation": dev, "spread": float(m.get("x5_spread", 0.0)) if sc.period > 0 else None})
+        ok = all(math.isfinite(c["ratio"]) and math.isfinite(c["law_deviation"]) for c in cases)
+        spreads = [c["spread"] for c in cases if c["spread"] is not None]
+        return {
+            "law_deviation": max(c["law_deviation"] for c in cases) if ok else math.inf,
+            "x5_ratio": float(np.mean([c["ratio"] for c in cases])) if ok else math.inf,
+            "spread": max(spreads) if spreads else 0.0,
+            "g": self.g,
+            "measure": "g x reference NN through the exact inverse vs the ideal F+NS law through the exact inverse",
+            "cases": cases,
         }

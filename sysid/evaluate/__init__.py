@@ -23,7 +23,8 @@ Every controller's variants are reported under ``variants``; the F+NS amplitude 
 ``sqrt(x^2 + (xdot/omega1)^2)`` (``"energy"``, REFERENCE.md section 3), with the last-peak estimate as a
 diagnostic variant of ``exact_inverse_fns``. Diagnostics that separate the sources of error:
 ``exact_inverse_viscous`` (the viscous force through the exact inverse), ``fns_nn_inverse`` (the ideal
-F+NS law through the inverse network) and ``nn_mrc_other_history`` (NN-MRC with the inverse network's past
+F+NS law through the inverse network), ``reference_exact_inverse`` (the reference network's force through the
+exact inverse) and ``nn_mrc_other_history`` (NN-MRC with the inverse network's past
 force lags fed the other force history, desired or measured; see :func:`sysid.control.with_force_history`).
 
 Use :func:`evaluate` from Python or the CLI::
@@ -54,6 +55,7 @@ from sysid.control.controllers import (
     FNSNNInverse,
     IdealFNS,
     PassiveViscous,
+    ReferenceNNExactInverse,
     ViscousNNInverse,
 )
 from sysid.control.excitation import kanai_tajimi, paper_harmonic, sweep
@@ -217,6 +219,9 @@ def _families(cal: Calibration, frame: ShearFrame, inverse: MLPPolicy, reference
             "g_formula": FNSNNInverse(g=gf, amplitude=amp, inverse_policy=inverse),
             "g_exact": FNSNNInverse(g=ge, amplitude=amp, inverse_policy=inverse)}, nt),
     }
+    diag["reference_exact_inverse"] = _Family("reference_exact_inverse", {
+        "g_formula": ReferenceNNExactInverse(g=gf, reference_policy=reference),
+        "g_exact": ReferenceNNExactInverse(g=ge, reference_policy=reference)}, nt)
     hist = _force_history(inverse)
     if hist is not None:  # the same networks with the inverse fed the other force history
         other = "desired" if hist == "measured" else "measured"
@@ -351,6 +356,7 @@ def evaluate(inverse: MLPPolicy, reference: MLPPolicy, *, config: EvalConfig | N
     fam["clipped_optimal"].headline = min(fam["clipped_optimal"].variants, key=lambda v: speak("clipped_optimal", v))
     diag["exact_inverse_viscous"].headline = "c_formula"
     diag["fns_nn_inverse"].headline = fam["nn_mrc"].headline
+    diag["reference_exact_inverse"].headline = fam["nn_mrc"].headline
     if "nn_mrc_other_history" in diag:
         o = diag["nn_mrc_other_history"]
         o.headline = f"{fam['nn_mrc'].headline}_{o.info['force_history']}"
@@ -487,18 +493,18 @@ def _calibration_dict(cal: Calibration, cl: ClosedLoop) -> dict:
 
 def _reference_net_check(r: ScenarioResult, ctl: NNMRC, omega1: float) -> dict:
     """Reference-network force vs the ideal F+NS law on the NN-MRC's own trajectory (measured window)."""
+    from sysid.control.validation import law_deviation
+
     R = r.response
     if R is None:
         return {}
     t0, t1 = r.scenario.window
     sel = (R.time >= t0) & (R.time < t1)
     x, v = R.damper_x[sel], R.damper_v[sel]
-    ahat = np.sqrt(x**2 + (v / omega1) ** 2)
-    ideal = 0.5 * ctl.g * (ahat * np.sign(v) - x)
-    net = R.force_des[sel]
-    err = float(np.sqrt(np.mean((net - ideal) ** 2)) / max(np.sqrt(np.mean(ideal**2)), 1e-12))
+    ideal = 0.5 * ctl.g * (np.sqrt(x**2 + (v / omega1) ** 2) * np.sign(v) - x)
+    err = law_deviation(r, ctl.g, omega1)
     return {"error_rel_rms": err, "ideal_force_rms": float(np.sqrt(np.mean(ideal**2))),
-            "network_force_rms": float(np.sqrt(np.mean(net**2))),
+            "network_force_rms": float(np.sqrt(np.mean(R.force_des[sel] ** 2))),
             "note": "reference network output x g vs (g/2)(Ahat sgn(v) - x), Ahat = sqrt(x^2 + (v/omega1)^2), "
                     "on the NN-MRC harmonic trajectory"}
 
@@ -541,6 +547,10 @@ def _acceptance(res: dict) -> dict:
         f"{100 * (nn / fni - 1):+.0f}%)" + (f"; the reference network's force differs from the ideal law by "
                                              f"{100 * refnet:.0f}% RMS on the NN-MRC trajectory"
                                              if refnet is not None else ""))
+    if "reference_exact_inverse" in dg:
+        rx = dg["reference_exact_inverse"]["harmonic"]["x5"]
+        why.append(f"the other path: reference network + exact inverse (reference_exact_inverse) x5 = {1e3 * rx:.2f} "
+                   f"mm (reference-network effect {100 * (rx / ex - 1):+.0f}% against the ideal law)")
     if "nn_mrc_other_history" in dg:
         o = dg["nn_mrc_other_history"]["harmonic"]
         why.append(f"force history: the inverse network reads the {_force_history_name(o)} force history "

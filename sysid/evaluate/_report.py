@@ -19,6 +19,7 @@ LABELS = {
     "clipped_optimal": "Clipped-optimal (LQR)",
     "exact_inverse_viscous": "MR + exact inverse, viscous (diagnostic)",
     "fns_nn_inverse": "MR + inverse NN, ideal F+NS law (diagnostic)",
+    "reference_exact_inverse": "MR + exact inverse, reference NN law (diagnostic)",
     "nn_mrc_other_history": "NN-MRC, inverse fed the other force history (diagnostic)",
 }
 

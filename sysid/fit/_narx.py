@@ -74,6 +74,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lags", type=int, default=5, help="lags 0..L of x and xdot (paper: 5)")
     p.add_argument("--lag-step", type=int, default=1, help="lag spacing in samples (paper: 1; see the card)")
     p.add_argument("--stride", type=int, default=2, help="train on every k-th regressor row (default 2)")
+    p.add_argument("--closed-loop-check", action="store_true",
+                   help="also check the network in closed loop on the reference frame, realised by the exact "
+                        "inverse (sysid.control.validation.ReferenceValidation)")
     _common(p, "10,10")
     p.set_defaults(run=run_reference)
 
@@ -303,6 +306,28 @@ def _closed_loop_md(closed: dict[str, Any]) -> str:
             + md_table(["excitation", "x5 network [mm]", "x5 exact inverse [mm]", "ratio"], rows))
 
 
+def _reference_closed_loop_md(v: dict[str, Any]) -> str:
+    from sysid.evaluate import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
+
+    rows = [(c["excitation"], 1e3 * c["x5"], 1e3 * c["x5_ideal_law"], c["ratio"], c["law_deviation"],
+             "-" if c["spread"] is None else c["spread"]) for c in v["cases"]]
+    ok = v["law_deviation"] <= CAVEAT_REFERENCE_DEVIATION and v["spread"] <= CAVEAT_SPREAD
+    verdict = ("The network follows the law in the loop (deviation at most "
+               f"{100 * CAVEAT_REFERENCE_DEVIATION:.0f}%, spread at most {100 * CAVEAT_SPREAD:.0f}%)." if ok else
+               f"**Warning**: in the loop the network does not follow the F+NS law (largest deviation "
+               f"{100 * v['law_deviation']:.0f}%, spread {100 * v['spread']:.0f}%; limits "
+               f"{100 * CAVEAT_REFERENCE_DEVIATION:.0f}% and {100 * CAVEAT_SPREAD:.0f}%): an NN-MRC built on it "
+               "realises another, unplanned controller. Retrain (another --seed, --lag-step) or search "
+               "(`tune reference`).")
+    return ("Closed-loop check (`sysid.control.validation.ReferenceValidation`): the reference frame with the MR "
+            f"damper, g = {v['g']:.0f} N/m x this network realised by the exact Bouc-Wen inverse, against the ideal "
+            "F+NS law through the same inverse, on excitations that are not the acceptance cases of "
+            "`sysid.evaluate`. Law deviation: relative RMS of the network's force against (g/2)(Ahat sgn(xdot) - x) "
+            f"on the loop's own trajectory. {verdict}\n\n"
+            + md_table(["excitation", "x5 network [mm]", "x5 ideal law [mm]", "ratio", "law deviation",
+                        "cycle spread"], rows))
+
+
 def _tracking_md(metrics: dict[str, Any], damper_desc: str | None) -> str:
     if not damper_desc:
         return "No damper model given (`--damper`), so the force-tracking check was skipped."
@@ -432,6 +457,13 @@ def run_reference(a: argparse.Namespace) -> int:
              "target": "f_ref / g = (Ahat sgn(xdot) - x) / 2 [m]; multiply by the calibrated gain g [N/m]"}
     if getattr(a, "_search", None) is not None:
         extra["search"] = a._search["summary"]
+    closed = None
+    if getattr(a, "closed_loop_check", False):
+        from sysid.control import policy_from_narx
+        from sysid.control.validation import ReferenceValidation
+
+        closed = ReferenceValidation().evaluate(policy_from_narx(model, name="reference"))
+        extra["closed_loop"] = {"validation": closed}
     card = network_card(model, "reference", metrics, extra=extra,
                         provenance=provenance(a.seed, [_Hashed(r) for r in train]))
     with atomic_dir(a.out) as tmp:
@@ -451,7 +483,8 @@ def run_reference(a: argparse.Namespace) -> int:
                 "Equivalent first-harmonic transfer function of the network at 5 mm amplitude; the ideal law "
                 "has |H| = 0.8095 and phase 128.15 deg at every frequency. The damped structure responds at "
                 "about 1.1-1.25 f1.\n\n" + fr_md,
-            )] + _search_sections(a, tmp),
+            )] + ([("Closed loop", _reference_closed_loop_md(closed))] if closed is not None else [])
+            + _search_sections(a, tmp),
         )
         write_card(tmp, card, "Reference controller network: friction + negative stiffness (NARX, LM-trained)",
                    sections)
