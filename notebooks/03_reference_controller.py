@@ -16,7 +16,7 @@
 # %% [markdown]
 # # 3. Reference controller: the F+NS network
 #
-# The reference network (`reference/`) maps the damper motion (`x`, `v` histories) to the gain-normalised
+# The reference network (`reference/model/`) maps the damper motion (`x`, `v` histories) to the gain-normalised
 # ideal friction + negative-stiffness force `f_ref / g = (Ahat sgn(v) - x) / 2` [m]. Here it is run on
 # harmonic motion (`sysid.models.reference.harmonic_motion`) at several amplitudes and frequencies around the
 # frame's first mode `f1` and compared with the ideal law; then the frequency-response rows of its card
@@ -38,8 +38,9 @@ from sysid.networks.training import load_network
 from sysid.report import find_reports
 
 REPORTS = find_reports()
-assert (REPORTS / "reference" / "card.json").exists(), f"{REPORTS}: no reference network; run the pipeline first"
-net, card = load_network(REPORTS / "reference")
+REF = REPORTS / "reference" / "model"  # written by `tune reference` (the pipeline's search)
+assert (REF / "card.json").exists(), f"{REF}: no reference network; run the pipeline first"
+net, card = load_network(REF)
 f1 = card["f1_hz"]
 FS = 1000.0  # the network's sample rate: training_motion's default and the closed loop's 1 ms controller step
 print("reports:", REPORTS)

@@ -12,15 +12,18 @@ from sysid.fit import main
 def test_quick_pipeline_writes_every_card_and_index(quick_reports):
     out = quick_reports
     for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts", "bouc-wen-utfsm_mts-per-current", "inverse-utfsm_mts",
-              "reference"):
+              "reference/model"):
         card = json.loads((out / d / "card.json").read_text())
         assert card["model_type"] and card["metrics"], d
-        assert (out / d / "model_card.md").exists() and (out / d / "stage.json").exists()
+        assert (out / d / "model_card.md").exists() and (out / d.split("/")[0] / "stage.json").exists()
     inv = json.loads((out / "inverse-rotary_mr" / "model" / "card.json").read_text())
     assert inv["search"]["n_trials"] >= 3 and inv["search"]["best_params"]
     # the inverse search is scored in closed loop, and the final model reproduces its best trial's score
     assert inv["closed_loop"]["force_history"] == inv["search"]["best_params"]["force_history"]
     assert inv["closed_loop"]["validation"]["score"] == pytest.approx(inv["search"]["best_value"], rel=1e-9)
+    ref = json.loads((out / "reference" / "model" / "card.json").read_text())
+    assert ref["closed_loop"]["validation"]["law_deviation_mean"] == pytest.approx(ref["search"]["best_value"],
+                                                                                  rel=1e-9)
     res = json.loads((out / "closed-loop" / "results.json").read_text())
     for k in ("passive_viscous", "passive_off", "passive_on", "mr_viscous", "nn_mrc", "ideal_fns",
               "exact_inverse_fns", "clipped_optimal"):

@@ -132,10 +132,10 @@ def test_closed_loop_search_writes_a_model_that_reproduces_its_trial(tmp_path):
 
 
 def test_closed_loop_objective_is_refused_for_other_searches(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "sysid.fit", "tune", "reference", "--objective", "closed-loop",
+    r = subprocess.run([sys.executable, "-m", "sysid.fit", "tune", "narx", "--objective", "closed-loop",
                         "--trials", "1", "--out", str(tmp_path / "r")], capture_output=True, text=True, timeout=300)
     assert r.returncode != 0
-    assert "applies to `tune inverse` only" in r.stderr and "Traceback" not in r.stderr
+    assert "applies to `tune inverse` and `tune reference`" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "r").exists()
 
 
@@ -198,3 +198,26 @@ def test_reference_cli_closed_loop_check(tmp_path):
     v = json.loads((out / "card.json").read_text())["closed_loop"]["validation"]
     assert len(v["cases"]) == len(VALIDATION_RATIOS) + 2 and np.isfinite(v["law_deviation"])
     assert "## Closed loop" in (out / "model_card.md").read_text()
+
+
+def test_closed_loop_reference_search_reproduces_its_trial(tmp_path):
+    out = tmp_path / "rs"
+    r = subprocess.run([sys.executable, "-m", "sysid.fit", "tune", "reference", "--objective", "closed-loop",
+                        "--trials", "2", "--epochs", "4", "--stride", "16", "--seed", "2", "--quiet",
+                        "--start-from-default", "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    card = json.loads((out / "model" / "card.json").read_text())
+    s, v = card["search"], card["closed_loop"]["validation"]
+    assert s["study"] == "reference-closed-loop-reference-frame"
+    assert v["law_deviation_mean"] == pytest.approx(s["best_value"], rel=1e-9)
+    assert "force_history" not in s["best_params"]  # the reference search keeps the reference space
+    import optuna
+
+    from sysid.fit._tune import DEFAULT_TRIALS
+
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(out / "study.journal")))
+    trials = storage.get_all_trials(storage.get_study_id_from_name(s["study"]))
+    assert [t.number for t in trials] == [0, 1]  # the enqueued default counts against --trials
+    assert trials[0].params == DEFAULT_TRIALS["reference"]
+    assert trials[1].params != trials[0].params

@@ -164,7 +164,8 @@ class ReferenceValidation(InverseValidation):
         Returns
         -------
         dict
-            ``law_deviation`` (largest over the excitations), ``x5_ratio`` (mean of x5 against the ideal law
+            ``law_deviation`` (largest over the excitations; ``law_deviation_mean``: the mean, which
+            ``tune reference --objective closed-loop`` minimises), ``x5_ratio`` (mean of x5 against the ideal law
             through the same exact inverse), ``spread`` (largest per-cycle spread of the harmonic x5 peaks, as
             a fraction of J), and one row per excitation in ``cases``.
         """
@@ -184,6 +185,7 @@ class ReferenceValidation(InverseValidation):
         spreads = [c["spread"] for c in cases if c["spread"] is not None]
         return {
             "law_deviation": max(c["law_deviation"] for c in cases) if ok else math.inf,
+            "law_deviation_mean": float(np.mean([c["law_deviation"] for c in cases])) if ok else math.inf,
             "x5_ratio": float(np.mean([c["ratio"] for c in cases])) if ok else math.inf,
             "spread": max(spreads) if spreads else 0.0,
             "g": self.g,

@@ -8,7 +8,9 @@ Stages (each one a CLI command of its own, run in-process):
 3. ``inverse-rotary_mr``   inverse damper network, chosen by a small embedded optuna search scored in closed
                            loop on validation excitations (:mod:`sysid.control.validation`)
 4. ``inverse-utfsm_mts``   inverse network of the real damper (force tracking through the stage-2 model)
-5. ``reference``           reference controller network (F+NS) for the reference frame
+5. ``reference``           reference controller network (F+NS) for the reference frame, chosen by a small
+                           search scored by its deviation from the F+NS law in closed loop (trial 0: the
+                           plain command's default network)
 6. ``closed-loop``         closed-loop evaluation with the stage-3 and stage-5 networks
 7. ``index.md``            one page linking every card with the headline numbers
 
@@ -49,7 +51,8 @@ def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
     bw_budget = ["--budget", "quick"] if quick else ["--budget", "default"]
     tune = (["--trials", "3", "--epochs", "15", "--stride", "16"] if quick
             else ["--trials", "12", "--epochs", "80", "--stride", "8"])
-    ref = ["--epochs", "30", "--stride", "4"] if quick else ["--epochs", "200", "--stride", "2"]
+    ref = (["--trials", "3", "--epochs", "30", "--stride", "4"] if quick
+           else ["--trials", "8", "--epochs", "200", "--stride", "2"])
     inv = ["--epochs", "20", "--stride", "8"] if quick else ["--epochs", "200", "--stride", "2"]
     return [
         Stage("bouc-wen-rotary_mr", "fit", ["bouc-wen", "--dataset", "rotary_mr", "--model", "classic",
@@ -70,11 +73,12 @@ def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
                                            str(out / "bouc-wen-utfsm_mts"), *inv, "--seed", s, "--quiet",
                                            "--out", str(out / "inverse-utfsm_mts")],
               needs=["bouc-wen-utfsm_mts"], data=["utfsm_mts"]),
-        Stage("reference", "fit", ["reference", *ref, "--seed", s, "--closed-loop-check", "--quiet",
-                                   "--out", str(out / "reference")]),
+        Stage("reference", "fit", ["tune", "reference", "--objective", "closed-loop", "--start-from-default", *ref,
+                                   "--seed", s, "--quiet", "--out", str(out / "reference")]),
         Stage("closed-loop", "evaluate", [*(["--quick"] if quick else []), "--seed", s,
                                           "--inverse", str(out / "inverse-rotary_mr" / "model"),
-                                          "--reference", str(out / "reference"), "--out", str(out / "closed-loop")],
+                                          "--reference", str(out / "reference" / "model"),
+                                          "--out", str(out / "closed-loop")],
               needs=["inverse-rotary_mr", "reference"]),
     ]
 

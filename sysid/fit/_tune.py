@@ -38,6 +38,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--device", default="cpu")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--start-from-default", action="store_true",
+                   help="make trial 0 the plain command's default network (reference: 5 lags, 10-10 tanh; "
+                        "inverse: the paper's 3 lags, 10 tanh), so the search is never worse than the default")
     p.add_argument("--worker-only", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--worker-index", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--parent-pid", type=int, default=0, help=argparse.SUPPRESS)
@@ -52,7 +55,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--objective", default="force-tracking", choices=["force-tracking", "closed-loop"],
                    help="inverse: score trials by offline force tracking on the validation records (default) "
                         "or in closed loop on the reference frame (sysid.control.validation); closed-loop also "
-                        "searches the force history the network reads in the loop (desired or measured)")
+                        "searches the force history the network reads in the loop (desired or measured). "
+                        "reference: offline NRMSE (default) or the closed-loop deviation from the F+NS law")
     p.add_argument("--stride", type=int, default=4, help="use every k-th training row (inverse; default 4)")
     # narx
     p.add_argument("--inputs", default=None)
@@ -139,10 +143,22 @@ def _reference_setup(a: argparse.Namespace):
                                     epochs=epochs, callback=callback, sample_stride=a.stride, **lm_from(p))
         return model
 
+    closed_loop = a.objective == "closed-loop"
+    if closed_loop:
+        from sysid.control.validation import ReferenceValidation
+
+        validation = ReferenceValidation()
+
     def score(model) -> float:
+        if closed_loop:
+            from sysid.control import policy_from_narx
+
+            return float(validation.evaluate(policy_from_narx(model, name="reference"))["law_deviation_mean"])
         return float(evaluate_reference(model, val)[0]["nrmse"])
 
-    return fit, score, "NRMSE of f/g on random harmonic points", {"_search_validation": val}, "reference-frame"
+    metric = ("closed-loop law deviation (mean over the validation excitations, sysid.control.validation)"
+              if closed_loop else "NRMSE of f/g on random harmonic points")
+    return fit, score, metric, {"_search_validation": val}, "reference-frame"
 
 
 def _narx_setup(a: argparse.Namespace):
@@ -184,6 +200,13 @@ def _narx_setup(a: argparse.Namespace):
 
 
 SETUPS = {"inverse": _inverse_setup, "reference": _reference_setup, "narx": _narx_setup}
+
+#: the plain commands' default networks as trial parameters (``--start-from-default``)
+_NET_DEFAULT = {"activation": "tanh", "regularization": "none", "mu": 1e-3, "normalize": "minmax"}
+DEFAULT_TRIALS: dict[str, dict[str, Any]] = {
+    "reference": {"lags": 5, "lag_step": 1, "n_layers": 2, "width1": 10, "width2": 10, **_NET_DEFAULT},
+    "inverse": {"lags": 3, "lag_step": 1, "n_layers": 1, "width1": 10, **_NET_DEFAULT},
+}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -231,18 +254,21 @@ def run(a: argparse.Namespace) -> int:
         raise DataError(f"--trials must be at least 1, got {a.trials}; the study was left untouched")
     if a.jobs < 1:
         raise DataError(f"--jobs must be at least 1, got {a.jobs}")
-    if a.objective != "force-tracking" and a.kind != "inverse":
-        raise DataError(f"--objective {a.objective} applies to `tune inverse` only; drop it for `tune {a.kind}`")
+    if a.objective != "force-tracking" and a.kind == "narx":
+        raise DataError(f"--objective {a.objective} applies to `tune inverse` and `tune reference`; drop it for "
+                        f"`tune {a.kind}`")
     should_stop = _parent_watch(a.parent_pid) if a.worker_only and a.parent_pid else None
     out = Path(a.out)
     fit, score, metric, hooks, source = SETUPS[a.kind](a)
     storage, desc = storage_from_url(a.storage, out)
-    space_key = "inverse_closed_loop" if a.objective == "closed-loop" else a.kind
+    space_key = "inverse_closed_loop" if (a.kind, a.objective) == ("inverse", "closed-loop") else a.kind
     name = a.study or (f"{a.kind}-closed-loop-{source}" if a.objective == "closed-loop" else f"{a.kind}-{source}")
     # the trainer's early-stopping loss is not the closed-loop score, so it must not prune by it
     pruner = "none" if a.objective == "closed-loop" and a.pruner is None else (a.pruner or "median")
     study = open_study(name, storage, SPACES[space_key], seed=a.seed, pruner=pruner, worker=a.worker_index,
                        extra_attrs={"kind": a.kind, "metric": metric, "epochs": a.epochs})
+    if a.start_from_default and not a.worker_only and a.kind in DEFAULT_TRIALS and not study.trials:
+        study.enqueue_trial(DEFAULT_TRIALS[a.kind])
     if not a.worker_only:
         n = recover_stale_trials(study)
         if n:
@@ -295,6 +321,7 @@ def _write_best(a, best: dict[str, Any], hooks: dict[str, Any], summary: dict[st
     elif a.kind == "reference":
         ns.f1, ns.amplitudes, ns.ratios, ns.cycles = a.f1, "1,2.5,4,6,8,10", "0.8,0.9,1.0,1.1,1.2,1.3,1.4", 1.0
         ns.lags, ns.lag_step, ns.stride = best["lags"], best["lag_step"], a.stride
+        ns.closed_loop_check = a.objective == "closed-loop"
         _narx.run_reference(ns)
     else:
         lags = a._narx_lags_of(best)
