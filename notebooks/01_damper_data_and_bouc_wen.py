@@ -24,18 +24,16 @@
 
 # %%
 import json
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from IPython.display import display
 
-from sysid.report import find_reports
 from sysid.datasets import load_dataset
 from sysid.fitting.estimator import load_model
 from sysid.metrics import regression_metrics
-
+from sysid.report import find_reports
 
 REPORTS = find_reports()
 FITS = {d: REPORTS / d for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts", "bouc-wen-utfsm_mts-per-current")}
@@ -145,7 +143,8 @@ for stage, card in cards.items():
 table = pd.DataFrame(rows).set_index(["stage", "model", "split"])
 display(table.style.format({"rmse [N]": "{:.3g}", "nrmse": "{:.4f}", "fit %": "{:.2f}"}))
 for stage, card in cards.items():
-    print(f"{stage}: validation NRMSE recomputed {recomputed[stage]:.4f}, card {card['metrics']['validation']['nrmse']:.4f}")
+    print(f"{stage}: validation NRMSE recomputed {recomputed[stage]:.4f}, "
+          f"card {card['metrics']['validation']['nrmse']:.4f}")
 
 thesis = {s: c["references"]["thesis"] for s, c in cards.items() if "thesis" in c.get("references", {})}
 if thesis:

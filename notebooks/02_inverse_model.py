@@ -23,7 +23,6 @@
 # the paper's Table 1 damper (`ClassicBoucWen.table1()`) on the measured motion.
 
 # %%
-import json
 import shutil
 import tempfile
 import warnings
@@ -34,13 +33,12 @@ import numpy as np
 import pandas as pd
 from IPython.display import display
 
-from sysid.report import find_reports
 from sysid.datasets import load_dataset
 from sysid.metrics import regression_metrics
 from sysid.models.bouc_wen import ClassicBoucWen
 from sysid.networks.inverse import inverse_records
 from sysid.networks.training import load_network
-
+from sysid.report import find_reports
 
 REPORTS = find_reports()
 MODEL_DIR = REPORTS / "inverse-rotary_mr" / "model"
@@ -67,7 +65,8 @@ for ax, r, p in zip(axes, records, preds, strict=True):
     i_hat = np.where(np.isfinite(p), p, 0.0)
     f_track = damper.force(r.dt, r.x, r.v, i_hat)
     mi, mf = regression_metrics(r.i, p), regression_metrics(r.f, f_track)
-    rows.append({"record": r.name, "card split": split_of.get(r.name, "-"), "current rmse [A]": mi["rmse"], "current nrmse": mi["nrmse"],
+    rows.append({"record": r.name, "card split": split_of.get(r.name, "-"), "current rmse [A]": mi["rmse"],
+                 "current nrmse": mi["nrmse"],
                  "force rmse [N]": mf["rmse"], "force nrmse": mf["nrmse"], "force fit %": mf["fit_percent"]})
     w = slice(r.n // 2, r.n // 2 + int(round(5.0 / r.dt)))
     ax[0].plot(r.t[w], r.i[w], "k", lw=1, label="commanded")

@@ -23,7 +23,6 @@
 # (equivalent linear `H` against the ideal `H = -1/2 + 2i/pi`).
 
 # %%
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -33,8 +32,6 @@ from IPython.display import display
 from sysid.metrics import regression_metrics
 from sysid.models.reference import H_FNS, harmonic_motion
 from sysid.networks.training import load_network
-
-
 from sysid.report import find_reports
 
 REPORTS = find_reports()

@@ -23,13 +23,11 @@
 
 # %%
 import json
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from IPython.display import display
-
 
 from sysid.report import find_reports
 
