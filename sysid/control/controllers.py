@@ -69,7 +69,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from sysid._errors import DataError
-from sysid.control.policy import MLPPolicy
+from sysid.control.policy import MLPPolicy, policy_force_history
 from sysid.control.structure import ShearFrame
 
 __all__ = [
@@ -105,6 +105,15 @@ def _positive(name: str, v: float, unit: str) -> float:
     if not (math.isfinite(v) and v > 0):
         raise DataError(f"{name} = {v!r} {unit}: must be finite and positive")
     return v
+
+
+def _require_policy(owner: str, field_name: str, policy: object) -> None:
+    """A network field must hold an :class:`MLPPolicy`; the error says how to get one."""
+    if not isinstance(policy, MLPPolicy):
+        raise DataError(
+            f"{owner}: {field_name} must be an MLPPolicy (got {type(policy).__name__}); load one with "
+            f"sysid.control.load_policy(folder) or policy_from_narx(model)"
+        )
 
 
 def _current(name: str, v: float) -> float:
@@ -230,11 +239,7 @@ class _InverseNN(Controller):
     i_max: float = I_MAX
 
     def __post_init__(self) -> None:
-        if not isinstance(self.inverse_policy, MLPPolicy):
-            raise DataError(
-                f"{self.name}: inverse_policy must be an MLPPolicy (got {type(self.inverse_policy).__name__}); "
-                f"load one with sysid.control.load_policy(folder) or policy_from_narx(model)"
-            )
+        _require_policy(self.name, "inverse_policy", self.inverse_policy)
         object.__setattr__(self, "i_max", _positive("i_max", self.i_max, "A"))
 
     @property
@@ -243,7 +248,7 @@ class _InverseNN(Controller):
 
     def _history(self) -> str:
         """``", inverse fed measured force"`` when the network's past force lags read the measured force."""
-        meas = any(f.signal in ("f_meas", "f_measured") for f in self.inverse_policy.features)
+        meas = policy_force_history(self.inverse_policy) == "measured"
         return ", inverse fed measured force history" if meas else ""
 
 
@@ -337,11 +342,7 @@ class NNMRC(_InverseNN):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not isinstance(self.reference_policy, MLPPolicy):
-            raise DataError(
-                f"{self.name}: reference_policy must be an MLPPolicy (got "
-                f"{type(self.reference_policy).__name__}); load one with sysid.control.load_policy(folder)"
-            )
+        _require_policy(self.name, "reference_policy", self.reference_policy)
         object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
 
     @property
@@ -468,11 +469,7 @@ class ReferenceNNExactInverse(Controller):
     realisation: ClassVar[int] = REAL_MR_EXACT
 
     def __post_init__(self) -> None:
-        if not isinstance(self.reference_policy, MLPPolicy):
-            raise DataError(
-                f"{self.name}: reference_policy must be an MLPPolicy (got "
-                f"{type(self.reference_policy).__name__}); load one with sysid.control.load_policy(folder)"
-            )
+        _require_policy(self.name, "reference_policy", self.reference_policy)
         object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
         object.__setattr__(self, "i_max", _positive("i_max", self.i_max, "A"))
 

@@ -65,6 +65,7 @@ __all__ = [
     "POLICY_FILE",
     "load_policy",
     "policy_from_dict",
+    "policy_force_history",
     "policy_from_narx",
     "with_force_history",
 ]
@@ -94,6 +95,8 @@ _ALIASES: dict[str, int] = {
     "f": CH_F, "force": CH_F, "f_des": CH_F, "fdes": CH_F,
     "f_meas": CH_FMEAS, "f_measured": CH_FMEAS,
 }
+#: every name of the desired (CH_F) or measured (CH_FMEAS) damper force
+_FORCE_SIGNALS = frozenset(k for k, c in _ALIASES.items() if c in (CH_F, CH_FMEAS))
 _TRANSFORMS = {None: 0, "none": 0, "identity": 0, "abs": 1, "sgn": 2}
 
 
@@ -735,7 +738,7 @@ def with_force_history(policy: MLPPolicy, history: str) -> MLPPolicy:
 
     if history not in FORCE_HISTORIES:
         raise DataError(f"force history must be one of {list(FORCE_HISTORIES)}, got {history!r}")
-    force = {"f", "force", "f_des", "fdes", "f_meas", "f_measured"}
+    force = _FORCE_SIGNALS
     if policy.output in force:
         raise DataError(f"{policy.name}: its output is the force '{policy.output}'; a force history applies to "
                         f"inverse models, whose force lags are inputs")
@@ -746,6 +749,14 @@ def with_force_history(policy: MLPPolicy, history: str) -> MLPPolicy:
             f = Feature(sig, f.shift, f.transform)
         feats.append(f)
     return dataclasses.replace(policy, features=tuple(feats))
+
+
+def policy_force_history(policy: MLPPolicy) -> str | None:
+    """What an inverse policy's past force lags read: ``"measured"``, ``"desired"``, or None (no past force lag)."""
+    past = {_ALIASES.get(f.signal) for f in policy.features if f.shift >= 1 and f.signal in _FORCE_SIGNALS}
+    if CH_FMEAS in past:
+        return "measured"
+    return "desired" if CH_F in past else None
 
 
 def force_history_of(folder: str | os.PathLike) -> str:

@@ -44,7 +44,8 @@ from sysid.control.policy import MLPPolicy
 from sysid.control.simulate import ClosedLoop, harmonic_scenario, random_scenario
 from sysid.control.structure import ShearFrame, reference_frame
 
-__all__ = ["InverseValidation", "ReferenceValidation", "VALIDATION_RATIOS", "VALIDATION_SEEDS", "law_deviation"]
+__all__ = ["CAVEAT_REFERENCE_DEVIATION", "CAVEAT_SPREAD", "InverseValidation", "ReferenceValidation",
+           "VALIDATION_RATIOS", "VALIDATION_SEEDS", "law_deviation", "law_forces"]
 
 #: harmonic validation frequencies [omega / omega1]: off the paper's 0.974 f1 acceptance case
 VALIDATION_RATIOS = (0.9, 1.05, 1.15, 1.27)
@@ -127,6 +128,24 @@ class InverseValidation:
         }
 
 
+#: a reference network whose force departs from the ideal law by more than this relative RMS on the loop's own
+#: trajectory does not realise the F+NS design (flagged by the evaluation and the reference card)
+CAVEAT_REFERENCE_DEVIATION = 0.5
+#: a per-cycle spread of the x5 peaks above this fraction of J means the response is not periodic
+CAVEAT_SPREAD = 0.2
+
+
+def law_forces(result: Any, g: float, omega1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Desired force and ideal F+NS force ``(g/2)(Ahat sgn(xdot) - x)`` [N] over a recorded run's window."""
+    R = result.response
+    if R is None:
+        raise DataError("law_deviation needs a recorded run (scenario record=True)")
+    t0, t1 = result.scenario.window
+    sel = (R.time >= t0) & (R.time < t1)
+    x, v = R.damper_x[sel], R.damper_v[sel]
+    return R.force_des[sel], 0.5 * g * (np.sqrt(x**2 + (v / omega1) ** 2) * np.sign(v) - x)
+
+
 def law_deviation(result: Any, g: float, omega1: float) -> float:
     """Relative RMS of the desired force against the ideal F+NS law on a recorded run's measurement window.
 
@@ -142,14 +161,8 @@ def law_deviation(result: Any, g: float, omega1: float) -> float:
     omega1 : float
         Frequency of the amplitude estimate [rad/s].
     """
-    R = result.response
-    if R is None:
-        raise DataError("law_deviation needs a recorded run (scenario record=True)")
-    t0, t1 = result.scenario.window
-    sel = (R.time >= t0) & (R.time < t1)
-    x, v = R.damper_x[sel], R.damper_v[sel]
-    ideal = 0.5 * g * (np.sqrt(x**2 + (v / omega1) ** 2) * np.sign(v) - x)
-    return float(np.sqrt(np.mean((R.force_des[sel] - ideal) ** 2)) / max(np.sqrt(np.mean(ideal**2)), 1e-12))
+    f_des, ideal = law_forces(result, g, omega1)
+    return float(np.sqrt(np.mean((f_des - ideal) ** 2)) / max(np.sqrt(np.mean(ideal**2)), 1e-12))
 
 
 class ReferenceValidation(InverseValidation):

@@ -59,9 +59,10 @@ from sysid.control.controllers import (
     ViscousNNInverse,
 )
 from sysid.control.excitation import kanai_tajimi, paper_harmonic, sweep
-from sysid.control.policy import MLPPolicy, load_policy, with_force_history
+from sysid.control.policy import MLPPolicy, load_policy, policy_force_history, with_force_history
 from sysid.control.simulate import ClosedLoop, ScenarioResult, harmonic_scenario, random_scenario
 from sysid.control.structure import ShearFrame, reference_frame
+from sysid.control.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD, law_forces
 from sysid.models.bouc_wen import ClassicBoucWen
 
 __all__ = [
@@ -222,7 +223,7 @@ def _families(cal: Calibration, frame: ShearFrame, inverse: MLPPolicy, reference
     diag["reference_exact_inverse"] = _Family("reference_exact_inverse", {
         "g_formula": ReferenceNNExactInverse(g=gf, reference_policy=reference),
         "g_exact": ReferenceNNExactInverse(g=ge, reference_policy=reference)}, nt)
-    hist = _force_history(inverse)
+    hist = policy_force_history(inverse)
     if hist is not None:  # the same networks with the inverse fed the other force history
         other = "desired" if hist == "measured" else "measured"
         alt = with_force_history(inverse, other)
@@ -232,25 +233,6 @@ def _families(cal: Calibration, frame: ShearFrame, inverse: MLPPolicy, reference
             f"g_exact_{other}": NNMRC(g=ge, reference_policy=reference, inverse_policy=alt,
                                       name="nn_mrc_other_history")}, nt, info={"force_history": other})
     return fam, diag
-
-
-#: acceptance caveat thresholds: reference-network deviation from the ideal law (relative RMS) and per-cycle
-#: spread of the NN-MRC x5 peaks (fraction of J) above which a verdict is flagged as not trustworthy
-CAVEAT_REFERENCE_DEVIATION = 0.5
-CAVEAT_SPREAD = 0.2
-
-
-def _force_history_name(other_entry: dict) -> str:
-    """The headline inverse's force history, from the ``nn_mrc_other_history`` entry's variant."""
-    return "desired" if str(other_entry.get("variant", "")).endswith("_measured") else "measured"
-
-
-def _force_history(inverse: MLPPolicy) -> str | None:
-    """``"measured"`` / ``"desired"`` for an inverse policy with past force lags, else None."""
-    sig = {f.signal for f in inverse.features if f.shift >= 1}
-    if "f_meas" in sig or "f_measured" in sig:
-        return "measured"
-    return "desired" if sig & {"f", "force", "f_des", "fdes"} else None
 
 
 _RECORD = {"passive_viscous", "mr_viscous", "nn_mrc", "exact_inverse_fns", "ideal_fns"}
@@ -392,7 +374,7 @@ def evaluate(inverse: MLPPolicy, reference: MLPPolicy, *, config: EvalConfig | N
         "sweep": {fk: sweep_entry(fk, f) for fk, f in fam.items()},
         "random": {},
         "diagnostics": {
-            fk: {"harmonic": harm_entry(fk, f), "sweep": sweep_entry(fk, f)} for fk, f in diag.items()
+            fk: {"harmonic": harm_entry(fk, f), "sweep": sweep_entry(fk, f), **f.info} for fk, f in diag.items()
         },
     }
     for fk, f in fam.items():
@@ -493,18 +475,12 @@ def _calibration_dict(cal: Calibration, cl: ClosedLoop) -> dict:
 
 def _reference_net_check(r: ScenarioResult, ctl: NNMRC, omega1: float) -> dict:
     """Reference-network force vs the ideal F+NS law on the NN-MRC's own trajectory (measured window)."""
-    from sysid.control.validation import law_deviation
-
-    R = r.response
-    if R is None:
+    if r.response is None:
         return {}
-    t0, t1 = r.scenario.window
-    sel = (R.time >= t0) & (R.time < t1)
-    x, v = R.damper_x[sel], R.damper_v[sel]
-    ideal = 0.5 * ctl.g * (np.sqrt(x**2 + (v / omega1) ** 2) * np.sign(v) - x)
-    err = law_deviation(r, ctl.g, omega1)
-    return {"error_rel_rms": err, "ideal_force_rms": float(np.sqrt(np.mean(ideal**2))),
-            "network_force_rms": float(np.sqrt(np.mean(R.force_des[sel] ** 2))),
+    net, ideal = law_forces(r, ctl.g, omega1)
+    ideal_rms = float(np.sqrt(np.mean(ideal**2)))
+    err = float(np.sqrt(np.mean((net - ideal) ** 2)) / max(ideal_rms, 1e-12))
+    return {"error_rel_rms": err, "ideal_force_rms": ideal_rms, "network_force_rms": float(np.sqrt(np.mean(net**2))),
             "note": "reference network output x g vs (g/2)(Ahat sgn(v) - x), Ahat = sqrt(x^2 + (v/omega1)^2), "
                     "on the NN-MRC harmonic trajectory"}
 
@@ -553,7 +529,8 @@ def _acceptance(res: dict) -> dict:
                    f"mm (reference-network effect {100 * (rx / ex - 1):+.0f}% against the ideal law)")
     if "nn_mrc_other_history" in dg:
         o = dg["nn_mrc_other_history"]["harmonic"]
-        why.append(f"force history: the inverse network reads the {_force_history_name(o)} force history "
+        headline = "desired" if dg["nn_mrc_other_history"].get("force_history") == "measured" else "measured"
+        why.append(f"force history: the inverse network reads the {headline} force history "
                    f"(chosen by its search, not by this evaluation); fed the other one, NN-MRC gives x5 = "
                    f"{1e3 * o['x5']:.2f} mm")
     if H["nn_mrc"].get("x5_spread", 0) > 0.05:

@@ -307,7 +307,7 @@ def _closed_loop_md(closed: dict[str, Any]) -> str:
 
 
 def _reference_closed_loop_md(v: dict[str, Any]) -> str:
-    from sysid.evaluate import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
+    from sysid.control.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 
     rows = [(c["excitation"], 1e3 * c["x5"], 1e3 * c["x5_ideal_law"], c["ratio"], c["law_deviation"],
              "-" if c["spread"] is None else c["spread"]) for c in v["cases"]]
