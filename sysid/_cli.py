@@ -111,6 +111,29 @@ def parse_hidden(text: str | Sequence[int]) -> tuple[int, ...]:
     return h
 
 
+# Options that several commands share, with one wording each.
+def add_frame_option(parser: Any, role: str, default: str = "reference") -> None:
+    """``--frame reference|scaled|FILE``; ``role`` says what the frame is for in this command."""
+    parser.add_argument("--frame", default=default, metavar="reference|scaled|FILE",
+                        help=f"{role}: the reference frame, the reference frame scaled (mass and stiffness) for "
+                             f"the damper (scaled), or a JSON file with masses, stiffnesses, damping_ratio, "
+                             f"damper_storey (default {default})")
+
+
+def add_synthetic_option(parser: Any, prefix: str = "") -> None:
+    """``--synthetic N``: train the inverse network on records simulated from the damper card too."""
+    parser.add_argument("--synthetic", type=int, default=0, metavar="N",
+                        help=f"{prefix}train on N records simulated from the --damper model (broadband motion, "
+                             "random command over the data's range) plus the measured records whose command "
+                             "changes (default 0: the records)")
+
+
+def add_stride_option(parser: Any, default: int, why: str = "") -> None:
+    """``--stride K``: train on every k-th regressor row."""
+    parser.add_argument("--stride", type=int, default=default,
+                        help=f"train on every k-th regressor row{why} (default {default})")
+
+
 
 class Progress:
     """Per-epoch LM callback that prints a progress line every ``every`` epochs (to stderr)."""

@@ -16,17 +16,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sysid.control import (
-    ClosedLoop,
-    ConstantCurrent,
-    ExactInverseFNS,
-    Plant,
-    calibrate,
-    harmonic_scenario,
-    load_plant,
-    paper_harmonic,
-)
+from sysid.control.calibration import calibrate
+from sysid.control.controllers import ConstantCurrent, ExactInverseFNS
+from sysid.control.excitation import paper_harmonic
 from sysid.control.frames import scaled_frame
+from sysid.control.plant import Plant, load_plant
+from sysid.control.simulate import ClosedLoop, harmonic_scenario
 from sysid.fit import main as fit_main
 from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 from sysid.networks.inverse import synthetic_records

@@ -11,33 +11,23 @@ from standin import standin_inverse, standin_reference
 
 from sysid._errors import DataError, SysidError
 from sysid.artefacts import load_policy
-from sysid.control import (
+from sysid.control.calibration import calibrate, mode1_eigenvalue
+from sysid.control.controllers import (
     NNMRC,
     ClippedOptimal,
-    ClosedLoop,
     ConstantCurrent,
     ExactInverseFNS,
     IdealFNS,
-    MLPPolicy,
     NoDamper,
     PassiveViscous,
-    Scenario,
     ViscousNNInverse,
-    calibrate,
-    cycle_peak_rms,
-    harmonic_scenario,
-    kanai_tajimi,
-    mode1_eigenvalue,
-    paper_harmonic,
-    policy_from_dict,
-    policy_from_narx,
-    random_scenario,
-    reference_frame,
-    simulate_solve_ivp,
-    sweep,
 )
-from sysid.control.excitation import Harmonic
+from sysid.control.excitation import Harmonic, kanai_tajimi, paper_harmonic, sweep
 from sysid.control.kernel import DM_CLASSIC, exact_inverse_current
+from sysid.control.metrics import cycle_peak_rms
+from sysid.control.policy import MLPPolicy, policy_from_dict, policy_from_narx
+from sysid.control.simulate import ClosedLoop, Scenario, harmonic_scenario, random_scenario, simulate_solve_ivp
+from sysid.control.structure import reference_frame
 from sysid.models.bouc_wen import ClassicBoucWen
 
 

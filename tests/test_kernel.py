@@ -5,17 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sysid.control import (
-    ClosedLoop,
-    ConstantCurrent,
-    ExactInverseFNS,
-    Plant,
-    calibrate,
-    harmonic_scenario,
-    paper_harmonic,
-    simulate_solve_ivp,
-)
+from sysid.control.calibration import calibrate
+from sysid.control.controllers import ConstantCurrent, ExactInverseFNS
+from sysid.control.excitation import paper_harmonic
 from sysid.control.kernel import DM_SPENCER, exact_inverse_current
+from sysid.control.plant import Plant
+from sysid.control.simulate import ClosedLoop, harmonic_scenario, simulate_solve_ivp
 from sysid.models.bouc_wen import SpencerBoucWen, spencer_force
 from sysid.models.reference import (
     energy_amplitude,

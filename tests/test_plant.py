@@ -9,21 +9,13 @@ import numpy as np
 import pytest
 
 from sysid._errors import DataError, SysidError
-from sysid.control import (
-    ClippedOptimal,
-    ClosedLoop,
-    ConstantCurrent,
-    ExactInverseFNS,
-    Plant,
-    calibrate,
-    harmonic_scenario,
-    kanai_tajimi,
-    load_plant,
-    paper_harmonic,
-    reference_frame,
-)
+from sysid.control.calibration import calibrate
+from sysid.control.controllers import ClippedOptimal, ConstantCurrent, ExactInverseFNS
+from sysid.control.excitation import kanai_tajimi, paper_harmonic
 from sysid.control.frames import scaled_frame
-from sysid.control.plant import as_plant
+from sysid.control.plant import Plant, as_plant, load_plant
+from sysid.control.simulate import ClosedLoop, harmonic_scenario
+from sysid.control.structure import reference_frame
 from sysid.evaluate import EvalConfig, passive_on_grid
 from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 

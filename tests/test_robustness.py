@@ -15,22 +15,21 @@ import pytest
 from standin import standin_inverse, standin_reference
 
 from sysid._errors import DataError
-from sysid.control import (
+from sysid.control.calibration import calibrate
+from sysid.control.controllers import (
     NNMRC,
     ClippedOptimal,
-    ClosedLoop,
     ConstantCurrent,
+    Controller,
     ExactInverseFNS,
     IdealFNS,
     PassiveViscous,
-    calibrate,
-    harmonic_scenario,
-    paper_harmonic,
 )
-from sysid.control.controllers import Controller
+from sysid.control.excitation import paper_harmonic
 from sysid.control.imperfections import Imperfections
 from sysid.control.kernel import LAW_VISCOUS, P_C, REAL_FORCE_ZOH, normal_stream
 from sysid.control.mismatch import DriftFactors, card_covariance, draw_drift, drift_plant
+from sysid.control.simulate import ClosedLoop, harmonic_scenario
 from sysid.evaluate import EvalConfig, evaluate
 from sysid.evaluate._report import write_report
 from sysid.evaluate.robustness import CONTROLLERS, SCENARIOS, RobustnessConfig, run_robustness

@@ -237,6 +237,16 @@ class DamperOptimum:
     damper_stiffness_exact: complex
     damper_damping_exact: float
 
+    @classmethod
+    def from_eigenvalues(cls, model: str, gains: tuple[float, float], lambdas: tuple[complex, complex],
+                         stiffness: complex, damping: float) -> DamperOptimum:
+        """The optimum from its ``(formula, exact)`` gains and mode-1 eigenvalues; the ratios follow from them."""
+        lf, le = lambdas
+        return cls(model=model, gain_formula=gains[0], gain_exact=gains[1], zeta_formula=damping_ratio(lf),
+                   zeta_exact=damping_ratio(le), zeta_eq_formula=loss_damping_ratio(lf),
+                   zeta_eq_exact=loss_damping_ratio(le), lambda_formula=lf, lambda_exact=le,
+                   damper_stiffness_exact=stiffness, damper_damping_exact=damping)
+
     @property
     def omega_exact(self) -> float:
         """Damped frequency ``Im lambda`` of mode 1 at the exact optimum [rad/s]."""
@@ -447,35 +457,11 @@ def calibrate(
     c_exact = _maximise(lambda c: damping_ratio(lam_visc(c)), c_formula)
     g_exact = _maximise(lambda g: damping_ratio(realise(g)[0]), g_formula)
 
-    lv_f, lv_e = lam_visc(c_formula), lam_visc(c_exact)
-    viscous = DamperOptimum(
-        model="viscous",
-        gain_formula=c_formula,
-        gain_exact=c_exact,
-        zeta_formula=damping_ratio(lv_f),
-        zeta_exact=damping_ratio(lv_e),
-        zeta_eq_formula=loss_damping_ratio(lv_f),
-        zeta_eq_exact=loss_damping_ratio(lv_e),
-        lambda_formula=lv_f,
-        lambda_exact=lv_e,
-        damper_stiffness_exact=0.0,
-        damper_damping_exact=c_exact,
-    )
-    lf_f = realise(g_formula)[0]
+    viscous = DamperOptimum.from_eigenvalues("viscous", (c_formula, c_exact),
+                                             (lam_visc(c_formula), lam_visc(c_exact)), 0.0, c_exact)
     lf_e, k_e, c_e = realise(g_exact)
-    fns = DamperOptimum(
-        model=f"fns-{fns_model}",
-        gain_formula=g_formula,
-        gain_exact=g_exact,
-        zeta_formula=damping_ratio(lf_f),
-        zeta_exact=damping_ratio(lf_e),
-        zeta_eq_formula=loss_damping_ratio(lf_f),
-        zeta_eq_exact=loss_damping_ratio(lf_e),
-        lambda_formula=lf_f,
-        lambda_exact=lf_e,
-        damper_stiffness_exact=k_e,
-        damper_damping_exact=c_e,
-    )
+    fns = DamperOptimum.from_eigenvalues(f"fns-{fns_model}", (g_formula, g_exact), (realise(g_formula)[0], lf_e),
+                                         k_e, c_e)
     return Calibration(
         omega0=omega0,
         omega_inf=omega_inf,

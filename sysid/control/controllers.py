@@ -70,7 +70,7 @@ All controllers sample at the closed loop's controller interval (1 kHz by defaul
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import ClassVar, Literal
 
 import numpy as np
@@ -154,16 +154,40 @@ def _limit(name: str, v: float | None) -> float | None:
     return None if v is None else _positive(name, v, "A")
 
 
+def _check_amp(amplitude: str, omega: float | None) -> None:
+    if amplitude not in _AMP:
+        raise DataError(f"amplitude = {amplitude!r}: use 'peak' (last local peak of |x|) or 'energy'")
+    if omega is not None:
+        _positive("omega", omega, "rad/s")
+
+
+# What each controller field means to the loop, declared once: its check (returns the cleaned value, or
+# None to keep it) and its kernel slot. A controller is its fields plus ``describe``; the base class
+# validates and fills them, so a new field with an existing meaning needs no code.
+_FIELD_CHECKS = {
+    "c": lambda ctl, name, v: _positive(name, v, "N s/m"),
+    "g": lambda ctl, name, v: _positive(name, v, "N/m"),
+    "current": lambda ctl, name, v: _current(name, v),
+    "i_max": lambda ctl, name, v: _limit(name, v),
+    "inverse_policy": lambda ctl, name, v: _require_policy(ctl.name, name, v),
+    "reference_policy": lambda ctl, name, v: _require_policy(ctl.name, name, v),
+}
+_FIELD_SLOTS = {"c": P_C, "g": P_G, "current": P_I, "amplitude": P_AMP, "omega": P_OMEGA, "i_max": P_IMAX,
+                "lag_compensation": P_LAGC}
+
+
 @dataclass(frozen=True, eq=False, kw_only=True)
 class Controller:
     """Base class: a desired-force law plus its realisation, as a kernel parameter row.
 
-    Subclasses set :attr:`law` and :attr:`realisation` and fill their parameters in :meth:`param_row`.
+    Subclasses set :attr:`law`, :attr:`realisation`, :attr:`description` and declare fields; the fields with a
+    known meaning (:data:`_FIELD_CHECKS`, :data:`_FIELD_SLOTS`) are checked and written to the parameter row here.
     """
 
     name: str = "controller"
     law: ClassVar[int] = LAW_NONE
     realisation: ClassVar[int] = REAL_MR_CONST
+    description: ClassVar[str] = "{name}"  # :meth:`describe`'s template
 
     @property
     def uses_damper(self) -> bool:
@@ -179,13 +203,13 @@ class Controller:
 
     @property
     def inverse(self) -> MLPPolicy | None:
-        """Inverse damper network, if used."""
-        return None
+        """Inverse damper network, if used (the ``inverse_policy`` field)."""
+        return getattr(self, "inverse_policy", None)
 
     @property
     def reference(self) -> MLPPolicy | None:
-        """Reference (F+NS) network, if used."""
-        return None
+        """Reference (F+NS) network, if used (the ``reference_policy`` field)."""
+        return getattr(self, "reference_policy", None)
 
     def param_row(self, omega1: float, command_range: tuple[float, float]) -> np.ndarray:
         """Kernel parameter row (length ``P_LEN``).
@@ -223,16 +247,43 @@ class Controller:
             )
         return p
 
-    def _fill(self, p: np.ndarray) -> None:  # pragma: no cover - overridden
-        pass
+    def __post_init__(self) -> None:
+        """Check every known field a subclass declares (:data:`_FIELD_CHECKS`), in declaration order."""
+        for f in fields(self):
+            check = _FIELD_CHECKS.get(f.name)
+            if check is not None:
+                value = check(self, f.name, getattr(self, f.name))
+                if value is not None:
+                    object.__setattr__(self, f.name, value)
+        if "amplitude" in self._names():
+            _check_amp(self.amplitude, self.omega)
+
+    @classmethod
+    def _names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def _fill(self, p: np.ndarray) -> None:
+        """Write every field with a kernel slot (:data:`_FIELD_SLOTS`) that is set; None keeps the default."""
+        for name in self._names():
+            slot, value = _FIELD_SLOTS.get(name), getattr(self, name)
+            if slot is not None and value is not None:
+                p[slot] = _AMP[value] if name == "amplitude" else float(value)
 
     def state_gain(self, n_floors: int) -> np.ndarray:
         """State-feedback row ``K`` (length ``2n``) of ``f_c = -K s``; zeros unless LQR."""
         return np.zeros(2 * n_floors)
 
     def describe(self, unit: str = "A") -> str:
-        """One line for reports; ``unit`` is the plant's command unit (A or V)."""
-        return self.name
+        """One line for reports; ``unit`` is the plant's command unit (A or V).
+
+        Fills :attr:`description` with the controller's fields, ``unit`` and :meth:`_notes`.
+        """
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        return self.description.format(unit=unit, **values, **self._notes())
+
+    def _notes(self) -> dict[str, str]:
+        """Extra ``description`` fields: the realisation's remarks (empty here)."""
+        return {}
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -242,342 +293,166 @@ class NoDamper(Controller):
     name: str = "no_damper"
     law: ClassVar[int] = LAW_NONE
     realisation: ClassVar[int] = REAL_FORCE_ZOH
+    description: ClassVar[str] = "no damper"
 
-    def describe(self, unit: str = "A") -> str:
-        return "no damper"
+
+# The desired-force laws and the realisations as field groups; a concrete controller is one law plus one
+# realisation (the table in the module docstring), its name and its one-line description.
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class PassiveViscous(Controller):
-    """Ideal passive viscous damper ``f = c xdot``, acting continuously.
-
-    Parameters
-    ----------
-    c : float
-        Viscous coefficient [N s/m].
-    """
+class _ViscousLaw(Controller):
+    """``f_des = c xdot``; ``c`` [N s/m]."""
 
     c: float = 445.0
-    name: str = "passive_viscous"
     law: ClassVar[int] = LAW_VISCOUS
-    realisation: ClassVar[int] = REAL_FORCE_CONT
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "c", _positive("c", self.c, "N s/m"))
-
-    def _fill(self, p):
-        p[P_C] = self.c
-
-    def describe(self, unit: str = "A") -> str:
-        return f"ideal viscous f = c xdot, c = {self.c:.1f} N s/m"
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class ConstantCurrent(Controller):
-    """MR damper at a constant commanded current (passive-off at the off level, 0 A; passive-on otherwise).
+class _FNSLaw(Controller):
+    """The F+NS law; ``g`` [N/m], ``amplitude`` the estimate of ``Ahat``, ``omega`` its frequency [rad/s]."""
 
-    Parameters
-    ----------
-    current : float
-        Commanded current [A].
-    """
+    g: float = 4425.0
+    amplitude: AmplitudeMode = "energy"
+    omega: float | None = None
+    law: ClassVar[int] = LAW_FNS
 
-    current: float = 0.0
-    name: str = "passive_off"
-    law: ClassVar[int] = LAW_NONE
-    realisation: ClassVar[int] = REAL_MR_CONST
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "current", _current("current", self.current))
+@dataclass(frozen=True, eq=False, kw_only=True)
+class _ReferenceLaw(Controller):
+    """``f_des = g NN_ref(x, xdot lags)``; ``reference_policy`` outputs ``f_ref / g`` [m], ``g`` [N/m]."""
 
-    def _fill(self, p):
-        p[P_I] = self.current
-
-    def describe(self, unit: str = "A") -> str:
-        return f"MR damper at constant {self.current:.3g} {unit}"
+    g: float = 4425.0
+    reference_policy: MLPPolicy | None = None
+    law: ClassVar[int] = LAW_REFNN
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class _InverseNN(Controller):
+    """Realised by the MR damper, current from the ``inverse_policy`` network, at most ``i_max`` [A]."""
+
     inverse_policy: MLPPolicy | None = None
     i_max: float | None = None
-
-    def __post_init__(self) -> None:
-        _require_policy(self.name, "inverse_policy", self.inverse_policy)
-        object.__setattr__(self, "i_max", _limit("i_max", self.i_max))
-
-    @property
-    def inverse(self) -> MLPPolicy:
-        return self.inverse_policy
-
-    def _history(self) -> str:
-        """``", inverse fed measured force"`` when the network's past force lags read the measured force."""
-        meas = policy_force_history(self.inverse_policy) == "measured"
-        return ", inverse fed measured force history" if meas else ""
-
-
-@dataclass(frozen=True, eq=False, kw_only=True)
-class ViscousNNInverse(_InverseNN):
-    """MR damper tracking the viscous force ``f_des = c xdot`` through an inverse network (``mr_viscous``).
-
-    Parameters
-    ----------
-    c : float
-        Viscous coefficient of the desired force [N s/m].
-    inverse_policy : MLPPolicy
-        Inverse damper model ``(|xdot|, |f_des|) lags -> current [A]``.
-    i_max : float, optional
-        Current limit [A]; default the top of the plant's command range.
-    """
-
-    c: float = 445.0
-    name: str = "mr_viscous"
-    law: ClassVar[int] = LAW_VISCOUS
     realisation: ClassVar[int] = REAL_MR_NN
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        object.__setattr__(self, "c", _positive("c", self.c, "N s/m"))
-
-    def _fill(self, p):
-        p[P_C] = self.c
-        if self.i_max is not None:
-            p[P_IMAX] = self.i_max
-
-    def describe(self, unit: str = "A") -> str:
-        return f"MR + inverse NN tracking c xdot, c = {self.c:.1f} N s/m{self._history()}"
+    def _notes(self) -> dict[str, str]:
+        """``history``: a remark when the network's past force lags read the measured force."""
+        meas = policy_force_history(self.inverse_policy) == "measured"
+        return {"history": ", inverse fed measured force history" if meas else ""}
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class FNSNNInverse(_InverseNN):
+class _ExactInverse(Controller):
+    """Realised by the MR damper through the exact Bouc-Wen inverse, at most ``i_max`` [A];
+    ``lag_compensation`` inverts the current filter too (module docstring)."""
+
+    i_max: float | None = None
+    lag_compensation: bool = False
+    realisation: ClassVar[int] = REAL_MR_EXACT
+
+    def _notes(self) -> dict[str, str]:
+        """``lag``: a remark when the current filter is inverted too."""
+        return {"lag": ", lag-compensated" if self.lag_compensation else ""}
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class PassiveViscous(_ViscousLaw):
+    """Ideal passive viscous damper ``f = c xdot`` [N s/m], acting continuously."""
+
+    name: str = "passive_viscous"
+    realisation: ClassVar[int] = REAL_FORCE_CONT
+    description: ClassVar[str] = "ideal viscous f = c xdot, c = {c:.1f} N s/m"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ConstantCurrent(Controller):
+    """MR damper at a constant commanded ``current`` [A] (passive-off at the off level, 0 A; passive-on otherwise)."""
+
+    current: float = 0.0
+    name: str = "passive_off"
+    realisation: ClassVar[int] = REAL_MR_CONST
+    description: ClassVar[str] = "MR damper at constant {current:.3g} {unit}"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ViscousNNInverse(_ViscousLaw, _InverseNN):
+    """MR damper tracking ``f_des = c xdot`` through an inverse network (``mr_viscous``).
+
+    Parameters: ``c`` [N s/m]; ``inverse_policy``, the inverse damper model ``(|xdot|, |f_des|) lags -> current``;
+    ``i_max`` [A], default the top of the plant's command range.
+    """
+
+    name: str = "mr_viscous"
+    description: ClassVar[str] = "MR + inverse NN tracking c xdot, c = {c:.1f} N s/m{history}"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class FNSNNInverse(_FNSLaw, _InverseNN):
     """MR damper tracking the ideal F+NS force through the inverse network (diagnostic).
 
     Separates the inverse network's error from the reference network's: compare with :class:`NNMRC`
     (same inverse, network reference) and :class:`ExactInverseFNS` (same law, exact inverse).
     """
 
-    g: float = 4425.0
-    amplitude: AmplitudeMode = "energy"
-    omega: float | None = None
     name: str = "fns_nn_inverse"
-    law: ClassVar[int] = LAW_FNS
-    realisation: ClassVar[int] = REAL_MR_NN
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
-        _check_amp(self.amplitude, self.omega)
-
-    def _fill(self, p):
-        p[P_G] = self.g
-        p[P_AMP] = _AMP[self.amplitude]
-        if self.omega is not None:
-            p[P_OMEGA] = self.omega
-        if self.i_max is not None:
-            p[P_IMAX] = self.i_max
-
-    def describe(self, unit: str = "A") -> str:
-        return (f"MR + inverse NN tracking the ideal F+NS law, g = {self.g:.0f} N/m, Ahat: {self.amplitude}"
-                f"{self._history()}")
+    description: ClassVar[str] = ("MR + inverse NN tracking the ideal F+NS law, g = {g:.0f} N/m, "
+                                  "Ahat: {amplitude}{history}")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class NNMRC(_InverseNN):
+class NNMRC(_ReferenceLaw, _InverseNN):
     """Neural-network model reference control (the paper's NN-MRC).
 
-    ``f_des = g * NN_ref(x(k..), xdot(k..))`` (the reference network outputs the gain-normalised force
-    ``f_ref / g`` [m]), then the inverse network gives the current.
-
-    Parameters
-    ----------
-    g : float
-        F+NS gain [N/m].
-    reference_policy : MLPPolicy
-        Reference network ``(x, xdot) lags -> f_ref / g`` [m].
-    inverse_policy : MLPPolicy
-        Inverse damper network.
-    i_max : float, optional
-        Current limit [A]; default the top of the plant's command range.
+    ``f_des = g * NN_ref(x(k..), xdot(k..))`` (the reference network ``reference_policy`` outputs the
+    gain-normalised force ``f_ref / g`` [m]; ``g`` [N/m]), then the inverse network ``inverse_policy`` gives the
+    current, at most ``i_max`` [A] (default the top of the plant's command range).
     """
 
-    g: float = 4425.0
-    reference_policy: MLPPolicy | None = None
     name: str = "nn_mrc"
-    law: ClassVar[int] = LAW_REFNN
-    realisation: ClassVar[int] = REAL_MR_NN
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        _require_policy(self.name, "reference_policy", self.reference_policy)
-        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
-
-    @property
-    def reference(self) -> MLPPolicy:
-        return self.reference_policy
-
-    def _fill(self, p):
-        p[P_G] = self.g
-        if self.i_max is not None:
-            p[P_IMAX] = self.i_max
-
-    def describe(self, unit: str = "A") -> str:
-        return f"NN-MRC: g = {self.g:.0f} N/m x reference NN -> inverse NN -> MR damper{self._history()}"
-
-
-def _check_amp(amplitude: str, omega: float | None) -> None:
-    if amplitude not in _AMP:
-        raise DataError(f"amplitude = {amplitude!r}: use 'peak' (last local peak of |x|) or 'energy'")
-    if omega is not None:
-        _positive("omega", omega, "rad/s")
+    description: ClassVar[str] = "NN-MRC: g = {g:.0f} N/m x reference NN -> inverse NN -> MR damper{history}"
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class IdealFNS(Controller):
+class IdealFNS(_FNSLaw):
     """Ideal friction + negative stiffness force, held at the controller rate.
 
-    Parameters
-    ----------
-    g : float
-        Gain ``f_m / Ahat`` [N/m].
-    amplitude : {"peak", "energy"}
-        Amplitude estimate (module docstring).
-    omega : float, optional
-        Frequency of the ``"energy"`` estimate [rad/s]; default the frame's first frequency.
+    ``g = f_m / Ahat`` [N/m]; ``amplitude`` ``"peak"`` or ``"energy"`` (module docstring); ``omega`` the
+    frequency of the ``"energy"`` estimate [rad/s], default the frame's first frequency.
     """
 
-    g: float = 4425.0
-    amplitude: AmplitudeMode = "energy"
-    omega: float | None = None
     name: str = "ideal_fns"
-    law: ClassVar[int] = LAW_FNS
     realisation: ClassVar[int] = REAL_FORCE_ZOH
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
-        _check_amp(self.amplitude, self.omega)
-
-    def _fill(self, p):
-        p[P_G] = self.g
-        p[P_AMP] = _AMP[self.amplitude]
-        if self.omega is not None:
-            p[P_OMEGA] = self.omega
-
-    def describe(self, unit: str = "A") -> str:
-        return f"ideal F+NS force, g = {self.g:.0f} N/m, Ahat: {self.amplitude}"
+    description: ClassVar[str] = "ideal F+NS force, g = {g:.0f} N/m, Ahat: {amplitude}"
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class ExactInverseFNS(Controller):
-    """MR damper driven by the exact Bouc-Wen inverse, tracking the F+NS force.
+class ExactInverseFNS(_FNSLaw, _ExactInverse):
+    """MR damper driven by the exact Bouc-Wen inverse, tracking the F+NS force (fields of :class:`IdealFNS`,
+    plus ``i_max`` [A] and ``lag_compensation``)."""
 
-    Parameters
-    ----------
-    g : float
-        Gain [N/m].
-    amplitude : {"peak", "energy"}
-        Amplitude estimate.
-    omega : float, optional
-        Frequency of the ``"energy"`` estimate [rad/s].
-    i_max : float, optional
-        Current limit [A]; default the top of the plant's command range.
-    lag_compensation : bool
-        Invert the current filter too (module docstring).
-    """
-
-    g: float = 4425.0
-    amplitude: AmplitudeMode = "energy"
-    omega: float | None = None
-    i_max: float | None = None
-    lag_compensation: bool = False
     name: str = "exact_inverse_fns"
-    law: ClassVar[int] = LAW_FNS
-    realisation: ClassVar[int] = REAL_MR_EXACT
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
-        object.__setattr__(self, "i_max", _limit("i_max", self.i_max))
-        _check_amp(self.amplitude, self.omega)
-
-    def _fill(self, p):
-        p[P_G] = self.g
-        p[P_AMP] = _AMP[self.amplitude]
-        if self.omega is not None:
-            p[P_OMEGA] = self.omega
-        if self.i_max is not None:
-            p[P_IMAX] = self.i_max
-        p[P_LAGC] = 1.0 if self.lag_compensation else 0.0
-
-    def describe(self, unit: str = "A") -> str:
-        lc = ", lag-compensated" if self.lag_compensation else ""
-        return f"MR + exact Bouc-Wen inverse tracking F+NS, g = {self.g:.0f} N/m, Ahat: {self.amplitude}{lc}"
+    description: ClassVar[str] = ("MR + exact Bouc-Wen inverse tracking F+NS, g = {g:.0f} N/m, "
+                                  "Ahat: {amplitude}{lag}")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class ReferenceNNExactInverse(Controller):
+class ReferenceNNExactInverse(_ReferenceLaw, _ExactInverse):
     """The reference network's force realised by the exact Bouc-Wen inverse (diagnostic / validation).
 
     Separates the reference network from the inverse network: compare with :class:`ExactInverseFNS` (same
     realisation, ideal law) and :class:`NNMRC` (same law, inverse network).
-
-    Parameters
-    ----------
-    g : float
-        F+NS gain [N/m].
-    reference_policy : MLPPolicy
-        Reference network ``(x, xdot) lags -> f_ref / g`` [m].
-    i_max : float, optional
-        Current limit [A]; default the top of the plant's command range.
     """
 
-    g: float = 4425.0
-    reference_policy: MLPPolicy | None = None
-    i_max: float | None = None
     name: str = "reference_exact_inverse"
-    law: ClassVar[int] = LAW_REFNN
-    realisation: ClassVar[int] = REAL_MR_EXACT
-
-    def __post_init__(self) -> None:
-        _require_policy(self.name, "reference_policy", self.reference_policy)
-        object.__setattr__(self, "g", _positive("g", self.g, "N/m"))
-        object.__setattr__(self, "i_max", _limit("i_max", self.i_max))
-
-    @property
-    def reference(self) -> MLPPolicy:
-        return self.reference_policy
-
-    def _fill(self, p):
-        p[P_G] = self.g
-        if self.i_max is not None:
-            p[P_IMAX] = self.i_max
-
-    def describe(self, unit: str = "A") -> str:
-        return f"MR + exact Bouc-Wen inverse tracking g x reference NN, g = {self.g:.0f} N/m"
+    description: ClassVar[str] = "MR + exact Bouc-Wen inverse tracking g x reference NN, g = {g:.0f} N/m{lag}"
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class ExactInverseViscous(Controller):
+class ExactInverseViscous(_ViscousLaw, _ExactInverse):
     """MR damper driven by the exact inverse, tracking ``c xdot`` (diagnostic for ``mr_viscous``)."""
 
-    c: float = 445.0
-    i_max: float | None = None
-    lag_compensation: bool = False
     name: str = "exact_inverse_viscous"
-    law: ClassVar[int] = LAW_VISCOUS
-    realisation: ClassVar[int] = REAL_MR_EXACT
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "c", _positive("c", self.c, "N s/m"))
-        object.__setattr__(self, "i_max", _limit("i_max", self.i_max))
-
-    def _fill(self, p):
-        p[P_C] = self.c
-        if self.i_max is not None:
-            p[P_IMAX] = self.i_max
-        p[P_LAGC] = 1.0 if self.lag_compensation else 0.0
-
-    def describe(self, unit: str = "A") -> str:
-        lc = ", lag-compensated" if self.lag_compensation else ""
-        return f"MR + exact Bouc-Wen inverse tracking c xdot, c = {self.c:.1f} N s/m{lc}"
+    description: ClassVar[str] = "MR + exact Bouc-Wen inverse tracking c xdot, c = {c:.1f} N s/m{lag}"
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -613,15 +488,14 @@ class ClippedOptimal(Controller):
         if not np.all(np.isfinite(g)):
             raise DataError("clipped-optimal gain contains NaN or inf; redesign it with ClippedOptimal.lqr")
         object.__setattr__(self, "gain", g)
-        object.__setattr__(self, "i_max", _limit("i_max", self.i_max))
+        super().__post_init__()
         if self.i_min is not None:
             object.__setattr__(self, "i_min", _current("i_min", self.i_min))
             if self.i_max is not None and not self.i_min < self.i_max:
                 raise DataError(f"{self.name}: i_min = {self.i_min:g} must lie below i_max = {self.i_max:g}")
 
     def _fill(self, p):
-        if self.i_max is not None:
-            p[P_IMAX] = self.i_max
+        super()._fill(p)
         if self.i_min is not None:
             lo, hi = p[P_IMIN], p[P_IMAX]
             if not lo - 1e-9 * max(abs(lo), 1.0) <= self.i_min < hi:

@@ -60,20 +60,8 @@ import numpy as np
 
 from sysid._errors import DataError, SysidError
 from sysid.artefacts import load_policy
+from sysid.control import controllers
 from sysid.control.calibration import Calibration, calibrate
-from sysid.control.controllers import (
-    NNMRC,
-    ClippedOptimal,
-    ConstantCurrent,
-    Controller,
-    ExactInverseFNS,
-    ExactInverseViscous,
-    FNSNNInverse,
-    IdealFNS,
-    PassiveViscous,
-    ReferenceNNExactInverse,
-    ViscousNNInverse,
-)
 from sysid.control.excitation import Harmonic, kanai_tajimi, sweep
 from sysid.control.frames import harmonic_case, resolve_frame
 from sysid.control.plant import Plant, as_plant
@@ -322,7 +310,7 @@ def plant_covariance(plant: Plant, plant_card: str | Path | None = None):
 @dataclass
 class _Family:
     key: str
-    variants: dict[str, Controller]
+    variants: dict[str, controllers.Controller]
     n_transient: int
     headline: str | None = None  # chosen later
     info: dict = field(default_factory=dict)
@@ -338,8 +326,8 @@ def passive_on_grid(plant: Plant, cfg: EvalConfig) -> tuple[float, ...]:
 
 def _nn_family(key: str, cal: Calibration, inverse: MLPPolicy, reference: MLPPolicy, nt: int) -> _Family:
     return _Family(key, {
-        "g_formula": NNMRC(g=cal.g_opt_formula, reference_policy=reference, inverse_policy=inverse),
-        "g_exact": NNMRC(g=cal.g_opt_exact, reference_policy=reference, inverse_policy=inverse)}, nt)
+        "g_formula": controllers.NNMRC(g=cal.g_opt_formula, reference_policy=reference, inverse_policy=inverse),
+        "g_exact": controllers.NNMRC(g=cal.g_opt_exact, reference_policy=reference, inverse_policy=inverse)}, nt)
 
 
 def _families(cal: Calibration, frame: ShearFrame, inverse: MLPPolicy, reference: MLPPolicy,
@@ -353,42 +341,46 @@ def _families(cal: Calibration, frame: ShearFrame, inverse: MLPPolicy, reference
     r_scale = float(reference_frame().masses.sum() / frame.masses.sum())
     fam = {
         "passive_viscous": _Family("passive_viscous", {
-            "c_formula": PassiveViscous(c=cf), "c_exact": PassiveViscous(c=ce)}, nt),
-        "passive_off": _Family("passive_off", {plant.label(plant.off): ConstantCurrent(current=plant.off)}, ntc),
+            "c_formula": controllers.PassiveViscous(c=cf), "c_exact": controllers.PassiveViscous(c=ce)}, nt),
+        "passive_off": _Family("passive_off", {
+            plant.label(plant.off): controllers.ConstantCurrent(current=plant.off)}, ntc),
         "passive_on": _Family("passive_on", {
-            plant.label(i): ConstantCurrent(current=i, name="passive_on") for i in passive_on_grid(plant, cfg)}, ntc),
+            plant.label(i): controllers.ConstantCurrent(current=i, name="passive_on")
+            for i in passive_on_grid(plant, cfg)}, ntc),
         "mr_viscous": _Family("mr_viscous", {
-            "c_formula": ViscousNNInverse(c=cf, inverse_policy=inverse),
-            "c_exact": ViscousNNInverse(c=ce, inverse_policy=inverse)}, nt),
+            "c_formula": controllers.ViscousNNInverse(c=cf, inverse_policy=inverse),
+            "c_exact": controllers.ViscousNNInverse(c=ce, inverse_policy=inverse)}, nt),
         "nn_mrc": _nn_family("nn_mrc", cal, inverse, reference, nt),
         "ideal_fns": _Family("ideal_fns", {
-            "g_formula": IdealFNS(g=gf, amplitude=amp), "g_exact": IdealFNS(g=ge, amplitude=amp)}, nt),
+            "g_formula": controllers.IdealFNS(g=gf, amplitude=amp),
+            "g_exact": controllers.IdealFNS(g=ge, amplitude=amp)}, nt),
         "exact_inverse_fns": _Family("exact_inverse_fns", {
-            "g_formula": ExactInverseFNS(g=gf, amplitude=amp), "g_exact": ExactInverseFNS(g=ge, amplitude=amp),
-            "g_formula_peak": ExactInverseFNS(g=gf, amplitude="peak")}, nt),
+            "g_formula": controllers.ExactInverseFNS(g=gf, amplitude=amp),
+            "g_exact": controllers.ExactInverseFNS(g=ge, amplitude=amp),
+            "g_formula_peak": controllers.ExactInverseFNS(g=gf, amplitude="peak")}, nt),
         "clipped_optimal": _Family("clipped_optimal", {
-            f"r={r:g}": ClippedOptimal.lqr(frame, r=r * r_scale, weight=cfg.clip_weight, i_max=plant.on,
+            f"r={r:g}": controllers.ClippedOptimal.lqr(frame, r=r * r_scale, weight=cfg.clip_weight, i_max=plant.on,
                                            i_min=plant.off)
             for r in cfg.clip_r}, nt),
     }
     diag = {
         "exact_inverse_viscous": _Family("exact_inverse_viscous", {
-            "c_formula": ExactInverseViscous(c=cf)}, nt),
+            "c_formula": controllers.ExactInverseViscous(c=cf)}, nt),
         "fns_nn_inverse": _Family("fns_nn_inverse", {
-            "g_formula": FNSNNInverse(g=gf, amplitude=amp, inverse_policy=inverse),
-            "g_exact": FNSNNInverse(g=ge, amplitude=amp, inverse_policy=inverse)}, nt),
+            "g_formula": controllers.FNSNNInverse(g=gf, amplitude=amp, inverse_policy=inverse),
+            "g_exact": controllers.FNSNNInverse(g=ge, amplitude=amp, inverse_policy=inverse)}, nt),
     }
     diag["reference_exact_inverse"] = _Family("reference_exact_inverse", {
-        "g_formula": ReferenceNNExactInverse(g=gf, reference_policy=reference),
-        "g_exact": ReferenceNNExactInverse(g=ge, reference_policy=reference)}, nt)
+        "g_formula": controllers.ReferenceNNExactInverse(g=gf, reference_policy=reference),
+        "g_exact": controllers.ReferenceNNExactInverse(g=ge, reference_policy=reference)}, nt)
     hist = policy_force_history(inverse)
     if hist is not None:  # the same networks with the inverse fed the other force history
         other = "desired" if hist == "measured" else "measured"
         alt = with_force_history(inverse, other)
         diag["nn_mrc_other_history"] = _Family("nn_mrc_other_history", {
-            f"g_formula_{other}": NNMRC(g=gf, reference_policy=reference, inverse_policy=alt,
+            f"g_formula_{other}": controllers.NNMRC(g=gf, reference_policy=reference, inverse_policy=alt,
                                         name="nn_mrc_other_history"),
-            f"g_exact_{other}": NNMRC(g=ge, reference_policy=reference, inverse_policy=alt,
+            f"g_exact_{other}": controllers.NNMRC(g=ge, reference_policy=reference, inverse_policy=alt,
                                       name="nn_mrc_other_history")}, nt, info={"force_history": other})
     return fam, diag
 
@@ -796,7 +788,7 @@ def _calibration_dict(cal: Calibration, cl: ClosedLoop) -> dict:
     }
 
 
-def _reference_net_check(r: ScenarioResult, ctl: NNMRC, omega1: float) -> dict:
+def _reference_net_check(r: ScenarioResult, ctl: controllers.NNMRC, omega1: float) -> dict:
     """Reference-network force vs the ideal F+NS law on the NN-MRC's own trajectory (measured window)."""
     if r.response is None:
         return {}

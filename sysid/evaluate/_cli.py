@@ -6,7 +6,7 @@ import argparse
 import shlex
 import time
 
-from sysid._cli import run_main
+from sysid._cli import add_frame_option, run_main
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -24,9 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--damper", default="table1", metavar="DIR|table1",
                     help="the plant: a joint Bouc-Wen fit (python -m sysid.fit bouc-wen; classic or Spencer) whose "
                          "command range sets every current level, or table1 (the paper's damper, 0-2 A; default)")
-    ap.add_argument("--frame", default="reference", metavar="reference|scaled|FILE",
-                    help="the frame: the reference case (default), the reference frame scaled (mass and stiffness) "
-                         "for the damper, or a JSON file with masses, stiffnesses, damping_ratio, damper_storey")
+    add_frame_option(ap, "the frame")
     ap.add_argument("--out", default="reports/closed-loop", metavar="DIR", help="output folder")
     ap.add_argument("--quick", action="store_true", help="shorter protocol (13 sweep points, fewer cycles)")
     ap.add_argument("--seed", type=int, default=None,

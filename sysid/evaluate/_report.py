@@ -253,17 +253,26 @@ def _last_cycles(r, n_cycles: float):
     return R.time >= t_end - n_cycles * T
 
 
+def _headline_run(responses: dict, ctl: str):
+    """The harmonic-case run of ``ctl``'s headline variant, or None where it was not run."""
+    return responses["harmonic"].get(f"{ctl}/{responses['headline'].get(ctl)}")
+
+
+def _headline_cycles(responses: dict, ctl: str, n_cycles: float):
+    """``(response, mask of its last n_cycles)`` of ``ctl``'s headline harmonic run, or None."""
+    r = _headline_run(responses, ctl)
+    return None if r is None else (r.response, _last_cycles(r, n_cycles))
+
+
 def fig_time_history(responses: dict, ctl: str, out: Path) -> str | None:
-    hl = responses["headline"]
-    key = f"{ctl}/{hl.get(ctl)}"
-    ref_key = f"passive_viscous/{hl.get('passive_viscous')}"
-    if key not in responses["harmonic"]:
+    r = _headline_run(responses, ctl)
+    if r is None:
         return None
     import matplotlib.pyplot as plt
 
-    r = responses["harmonic"][key]
     R = r.response
-    P = responses["harmonic"][ref_key].response if ref_key in responses["harmonic"] else None
+    ref = _headline_run(responses, "passive_viscous")
+    P = None if ref is None else ref.response
     last = _last_cycles(r, 4)
     fig, ax = plt.subplots(2, 2, figsize=(12, 5.5), sharey="row", gridspec_kw={"width_ratios": [2, 1]})
     for row, (j, nm) in enumerate(((0, "damper (floor 1) x1"), (-1, "top floor x5"))):
@@ -283,16 +292,18 @@ def fig_time_history(responses: dict, ctl: str, out: Path) -> str | None:
     return save_figure(fig, out / f"time_history_{ctl}.png")
 
 
-def fig_loops(responses: dict, ctl: str, out: Path) -> str | None:
-    hl = responses["headline"]
-    key = f"{ctl}/{hl.get(ctl)}"
-    if key not in responses["harmonic"]:
+def _headline_figure(responses: dict, ctl: str, out: Path, n_cycles: float, draw, name: str) -> str | None:
+    """``draw(response, last-cycles mask, label)`` on ``ctl``'s headline harmonic run, saved as
+    ``<name>_<ctl>.png``; None where that run is missing."""
+    run = _headline_cycles(responses, ctl, n_cycles)
+    if run is None:
         return None
+    return save_figure(draw(*run, LABELS.get(ctl, ctl)), out / f"{name}_{ctl}.png")
+
+
+def _draw_loops(R, s, label: str):
     import matplotlib.pyplot as plt
 
-    r = responses["harmonic"][key]
-    R = r.response
-    s = _last_cycles(r, 2)
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     for a, xv, xl in ((ax[0], 1e3 * R.damper_x[s], "damper displacement [mm]"),
                       (ax[1], 1e3 * R.damper_v[s], "damper velocity [mm/s]")):
@@ -302,29 +313,32 @@ def fig_loops(responses: dict, ctl: str, out: Path) -> str | None:
         a.set_ylabel("damper force [N]")
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
-    fig.suptitle(f"Force loops, last two cycles: {LABELS.get(ctl, ctl)}")
-    return save_figure(fig, out / f"loops_{ctl}.png")
+    fig.suptitle(f"Force loops, last two cycles: {label}")
+    return fig
 
 
-def fig_current(responses: dict, ctl: str, out: Path) -> str | None:
-    hl = responses["headline"]
-    key = f"{ctl}/{hl.get(ctl)}"
-    if key not in responses["harmonic"]:
-        return None
+def _draw_current(R, s, label: str):
     import matplotlib.pyplot as plt
 
-    r = responses["harmonic"][key]
-    R = r.response
-    s = _last_cycles(r, 3)
     fig, ax = plt.subplots(figsize=(9, 3.2))
     ax.plot(R.time[s], R.current[s], lw=0.8, label="commanded i")
     ax.plot(R.time[s], R.u[s], lw=1.0, label="effective u (filtered)")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("current [A]")
-    ax.set_title(f"Current, last three cycles: {LABELS.get(ctl, ctl)}")
+    ax.set_title(f"Current, last three cycles: {label}")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    return save_figure(fig, out / f"current_{ctl}.png")
+    return fig
+
+
+def fig_loops(responses: dict, ctl: str, out: Path) -> str | None:
+    """Desired and realised damper force over the last two cycles of ``ctl``'s headline harmonic run."""
+    return _headline_figure(responses, ctl, out, 2, _draw_loops, "loops")
+
+
+def fig_current(responses: dict, ctl: str, out: Path) -> str | None:
+    """Commanded and effective current over the last three cycles of ``ctl``'s headline harmonic run."""
+    return _headline_figure(responses, ctl, out, 3, _draw_current, "current")
 
 
 def fig_frequency_response(res: dict, responses: dict, out: Path) -> str:

@@ -146,6 +146,70 @@ def _guard(name: str) -> str:
     return f"{name.upper()}_H"
 
 
+def _state_api(step: NetworkStep | ControllerStep, F: _Fmt, *, defines: str = "", step_decl: str,
+               decls: str = "") -> str:
+    """The header's declarations, from the include guard on: the ring-buffer state and its functions.
+
+    ``defines`` adds ``#define`` lines, ``step_decl`` is the documented ``<name>_step`` prototype, ``decls``
+    further documented prototypes.
+    """
+    n, N = step.name, step.name.upper()
+    return f"""#ifndef {_guard(n)}
+#define {_guard(n)}
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+#define {N}_N_INPUTS {len(step.inputs)}
+#define {N}_N_ROWS {len(step.rows)}
+#define {N}_MAX_DELAY {step.max_delay}
+#define {N}_BUFFER {_pow2(step.max_delay + 1)} /* ring-buffer length per row (power of two > MAX_DELAY) */
+{defines}
+typedef {F.real} {n}_real;
+
+typedef struct {{
+    {n}_real buf[{N}_N_ROWS][{N}_BUFFER]; /* rows: {', '.join(step.rows)} */
+    unsigned pos;                     /* slot of the next sample */
+    unsigned long n;                  /* samples stepped, saturating at MAX_DELAY + 1 */
+}} {n}_state;
+
+extern const char *const {n}_input_names[{N}_N_INPUTS];
+extern const char *const {n}_output_name;
+
+/* Zero the buffers (the state at rest, before the first sample). */
+void {n}_init({n}_state *s);
+/* Same as init: forget all past samples. */
+void {n}_reset({n}_state *s);
+{step_decl}
+/* 1 once the last step read only real past samples (MAX_DELAY samples seen before it), else 0. */
+int {n}_ready(const {n}_state *s);
+{decls}
+#ifdef __cplusplus
+}}
+#endif
+#endif
+"""
+
+
+def _state_names(step: NetworkStep | ControllerStep, output_name: str) -> list[str]:
+    """The source's input and output name tables that :func:`_state_api` declares."""
+    n, N = step.name, step.name.upper()
+    names = ", ".join(f'"{s}"' for s in step.inputs)
+    return [f"const char *const {n}_input_names[{N}_N_INPUTS] = {{{names}}};",
+            f'const char *const {n}_output_name = "{output_name}";', ""]
+
+
+def _state_functions(step: NetworkStep | ControllerStep, F: _Fmt) -> list[str]:
+    """The state functions that :func:`_state_api` declares, but ``<name>_step``."""
+    n, N = step.name, step.name.upper()
+    return [f"void {n}_reset({n}_state *s)\n{{\n    int r, k;\n    for (r = 0; r < {N}_N_ROWS; ++r)\n"
+            f"        for (k = 0; k < {N}_BUFFER; ++k) s->buf[r][k] = {F.lit(0.0)};\n    s->pos = 0u;\n"
+            f"    s->n = 0ul;\n}}\n",
+            f"void {n}_init({n}_state *s) {{ {n}_reset(s); }}\n",
+            f"int {n}_ready(const {n}_state *s) {{ return s->n > {N}_MAX_DELAY; }}\n"]
+
+
 def network_sources(step: NetworkStep, dtype: str = "float64") -> dict[str, str]:
     """C sources of a network step.
 
@@ -161,8 +225,7 @@ def network_sources(step: NetworkStep, dtype: str = "float64") -> dict[str, str]
     """
     F = _Fmt(dtype)
     n, N = step.name, step.name.upper()
-    R, depth = len(step.rows), _pow2(step.max_delay + 1)
-    names = ", ".join(f'"{s}"' for s in step.inputs)
+    R = len(step.rows)
     units = ", ".join(f"{s} [{step.units.get(s, '?')}]" for s in step.inputs)
     fb_decl = (f"/* Overwrite the output of the last step with a measured value (one-step prediction: call it after\n"
                f"   every step; to seed a free run, after each of the first {N}_MAX_DELAY steps). */\n"
@@ -176,54 +239,12 @@ def network_sources(step: NetworkStep, dtype: str = "float64") -> dict[str, str]
    Usage: {n}_state s; {n}_init(&s); then per sample y = {n}_step(&s, in);
    the output is a complete regression once {n}_ready(&s) (after {N}_MAX_DELAY samples);
    before that the missing past samples read as zero. */
-#ifndef {_guard(n)}
-#define {_guard(n)}
-
-#ifdef __cplusplus
-extern "C" {{
-#endif
-
-#define {N}_N_INPUTS {len(step.inputs)}
-#define {N}_N_ROWS {R}
-#define {N}_MAX_DELAY {step.max_delay}
-#define {N}_BUFFER {depth} /* ring-buffer length per row (power of two > MAX_DELAY) */
-#define {N}_FEEDBACK {1 if step.feedback else 0}
-
-typedef {F.real} {n}_real;
-
-typedef struct {{
-    {n}_real buf[{N}_N_ROWS][{N}_BUFFER]; /* rows: {', '.join(step.rows)} */
-    unsigned pos;                     /* slot of the next sample */
-    unsigned long n;                  /* samples stepped, saturating at MAX_DELAY + 1 */
-}} {n}_state;
-
-extern const char *const {n}_input_names[{N}_N_INPUTS];
-extern const char *const {n}_output_name;
-
-/* Zero the buffers (the state before the first sample). */
-void {n}_init({n}_state *s);
-/* Same as init: forget all past samples. */
-void {n}_reset({n}_state *s);
-/* Advance one sample: in[{N}_N_INPUTS] are the current inputs; returns the output at this sample. */
-{n}_real {n}_step({n}_state *s, const {n}_real in[{N}_N_INPUTS]);
-/* 1 once the last step read only real past samples (MAX_DELAY samples seen before it), else 0. */
-int {n}_ready(const {n}_state *s);
-{fb_decl}
-#ifdef __cplusplus
-}}
-#endif
-#endif
-"""
-    body = [_preamble(n, F, [step.net], f"{step.output} network step"),
-            f"const char *const {n}_input_names[{N}_N_INPUTS] = {{{names}}};",
-            f'const char *const {n}_output_name = "{step.output}";', "",
+""" + _state_api(step, F, defines=f"#define {N}_FEEDBACK {1 if step.feedback else 0}\n", decls=fb_decl, step_decl=(
+        f"/* Advance one sample: in[{N}_N_INPUTS] are the current inputs; returns the output at this sample. */\n"
+        f"{n}_real {n}_step({n}_state *s, const {n}_real in[{N}_N_INPUTS]);"))
+    body = [_preamble(n, F, [step.net], f"{step.output} network step"), *_state_names(step, step.output),
             _net_tables(step.net, "NET", F),
-            _net_function(step.net, "net", F, f"const {n}_state *s"),
-            f"void {n}_reset({n}_state *s)\n{{\n    int r, k;\n    for (r = 0; r < {N}_N_ROWS; ++r)\n"
-            f"        for (k = 0; k < {N}_BUFFER; ++k) s->buf[r][k] = {F.lit(0.0)};\n    s->pos = 0u;\n"
-            f"    s->n = 0ul;\n}}\n",
-            f"void {n}_init({n}_state *s) {{ {n}_reset(s); }}\n",
-            f"int {n}_ready(const {n}_state *s) {{ return s->n > {N}_MAX_DELAY; }}\n"]
+            _net_function(step.net, "net", F, f"const {n}_state *s"), *_state_functions(step, F)]
     step_lines = [f"{n}_real {n}_step({n}_state *s, const {n}_real in[{N}_N_INPUTS])", "{",
                   "    unsigned t = s->pos;", f"    {n}_real y;"]
     for k in range(len(step.inputs)):
@@ -253,8 +274,6 @@ def controller_sources(step: ControllerStep, dtype: str = "float64") -> dict[str
     """
     F = _Fmt(dtype)
     n, N = step.name, step.name.upper()
-    R, depth = len(step.rows), _pow2(step.max_delay + 1)
-    names = ", ".join(f'"{s}"' for s in step.inputs)
     units = ", ".join(f"{s} [{step.units[s]}]" for s in step.inputs)
     header = f"""/* {n}.h: NN-MRC controller step (reference network -> f_des = g NN_ref -> inverse network -> current).
    Generated by python -m sysid.export; do not edit (re-export instead).
@@ -269,54 +288,13 @@ def controller_sources(step: ControllerStep, dtype: str = "float64") -> dict[str
    rate (f v > 0 dissipates). Output: the current command [A] in [i_min, i_max]; i_min when f_des opposes v.
    Usage: {n}_state s; {n}_init(&s); then per sample i = {n}_step(&s, in, &f_des) (f_des may be NULL).
    The state starts at rest (past samples zero), as the closed-loop simulation does. */
-#ifndef {_guard(n)}
-#define {_guard(n)}
-
-#ifdef __cplusplus
-extern "C" {{
-#endif
-
-#define {N}_N_INPUTS {len(step.inputs)}
-#define {N}_N_ROWS {R}
-#define {N}_MAX_DELAY {step.max_delay}
-#define {N}_BUFFER {depth} /* ring-buffer length per row (power of two > MAX_DELAY) */
-
-typedef {F.real} {n}_real;
-
-typedef struct {{
-    {n}_real buf[{N}_N_ROWS][{N}_BUFFER]; /* rows: {', '.join(step.rows)} */
-    unsigned pos;                     /* slot of the next sample */
-    unsigned long n;                  /* samples stepped, saturating at MAX_DELAY + 1 */
-}} {n}_state;
-
-extern const char *const {n}_input_names[{N}_N_INPUTS];
-extern const char *const {n}_output_name;
-
-/* Zero the buffers (at rest). */
-void {n}_init({n}_state *s);
-/* Same as init: forget all past samples. */
-void {n}_reset({n}_state *s);
-/* Advance one controller sample; returns the current command [A] and stores f_des [N] if f_des != 0. */
-{n}_real {n}_step({n}_state *s, const {n}_real in[{N}_N_INPUTS], {n}_real *f_des);
-/* 1 once MAX_DELAY samples were seen before the last step (all lags read real samples), else 0. */
-int {n}_ready(const {n}_state *s);
-
-#ifdef __cplusplus
-}}
-#endif
-#endif
-"""
-    body = [_preamble(n, F, [step.reference, step.inverse], "NN-MRC controller step"),
-            f"const char *const {n}_input_names[{N}_N_INPUTS] = {{{names}}};",
-            f'const char *const {n}_output_name = "i_cmd";', "",
+""" + _state_api(step, F, step_decl=(
+        "/* Advance one controller sample; returns the current command [A] and stores f_des [N] if f_des != 0. */\n"
+        f"{n}_real {n}_step({n}_state *s, const {n}_real in[{N}_N_INPUTS], {n}_real *f_des);"))
+    body = [_preamble(n, F, [step.reference, step.inverse], "NN-MRC controller step"), *_state_names(step, "i_cmd"),
             _net_tables(step.reference, "REF", F), _net_tables(step.inverse, "INV", F),
             _net_function(step.reference, "ref", F, f"const {n}_state *s"),
-            _net_function(step.inverse, "inv", F, f"const {n}_state *s"),
-            f"void {n}_reset({n}_state *s)\n{{\n    int r, k;\n    for (r = 0; r < {N}_N_ROWS; ++r)\n"
-            f"        for (k = 0; k < {N}_BUFFER; ++k) s->buf[r][k] = {F.lit(0.0)};\n    s->pos = 0u;\n"
-            f"    s->n = 0ul;\n}}\n",
-            f"void {n}_init({n}_state *s) {{ {n}_reset(s); }}\n",
-            f"int {n}_ready(const {n}_state *s) {{ return s->n > {N}_MAX_DELAY; }}\n"]
+            _net_function(step.inverse, "inv", F, f"const {n}_state *s"), *_state_functions(step, F)]
     z = F.lit(0.0)
     sl = [f"{n}_real {n}_step({n}_state *s, const {n}_real in[{N}_N_INPUTS], {n}_real *f_des)", "{",
           "    unsigned t = s->pos;", f"    {n}_real y_ref, fd, i;"]

@@ -193,7 +193,7 @@ def export_network(model_dir: str | os.PathLike, fmt: str, out: str | os.PathLik
     Returns
     -------
     dict
-        The export card.
+        The export card (``export_card.json``): the model's hash, the files and the check's errors.
     """
     _check_choice("format", fmt, FORMATS)
     _check_choice("dtype", dtype, DTYPES)
@@ -258,15 +258,8 @@ def export_network(model_dir: str | os.PathLike, fmt: str, out: str | os.PathLik
             "sample_rate_hz": fs_hz, "sample_rate_source": fs_src,
             "command_range": _command_range(card, step),
             "output_clip": list(step.net.clip) if step.net.clip else None,
-            "state": _state_card(step, fmt),
-            "usage": _usage(step, fmt, name, dtype),
-            "check_record": rec_desc,
-            "checks": checks,
-            "command": command_line(),
-            "versions": _versions(),
         }
-        write_json(tmp / CARD_FILE, export_card)
-        write_text(tmp / "README.md", readme_text(export_card))
+        _write_card(tmp, export_card, step, fmt, dtype, rec_desc, checks)
     return export_card
 
 
@@ -357,7 +350,7 @@ def export_controller(controller: str, fmt: str, out: str | os.PathLike, *, inve
     Returns
     -------
     dict
-        The export card.
+        The export card (``export_card.json``): both networks' hashes, the files, the closed-loop check.
     """
     from sysid.artefacts import load_policy
     from sysid.control import NNMRC, with_force_history
@@ -473,13 +466,16 @@ def export_controller(controller: str, fmt: str, out: str | os.PathLike, *, inve
             "command_range": {"value": [i_min, i_max], "unit": "A",
                               "note": "i_min where the desired force is not dissipative (opposes v)"},
             "output_clip": list(step.inverse.clip) if step.inverse.clip else None,
-            "state": _state_card(step, fmt),
-            "usage": _usage(step, fmt, name, dtype),
-            "check_record": rec["description"],
-            "checks": checks,
-            "command": command_line(),
-            "versions": _versions(),
         }
-        write_json(tmp / CARD_FILE, export_card)
-        write_text(tmp / "README.md", readme_text(export_card))
+        _write_card(tmp, export_card, step, fmt, dtype, rec["description"], checks)
     return export_card
+
+
+def _write_card(folder: Path, card: dict[str, Any], step: NetworkStep | ControllerStep, fmt: str, dtype: str,
+                record: str, checks: Any) -> None:
+    """Complete ``card`` with what every export card ends with (state, usage, checks, provenance); write it
+    and its README into ``folder``."""
+    card.update({"state": _state_card(step, fmt), "usage": _usage(step, fmt, card["name"], dtype),
+                 "check_record": record, "checks": checks, "command": command_line(), "versions": _versions()})
+    write_json(folder / CARD_FILE, card)
+    write_text(folder / "README.md", readme_text(card))

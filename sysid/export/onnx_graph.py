@@ -145,6 +145,7 @@ def build_network_graph(step: NetworkStep, dtype: str = "float64", meta: dict[st
     Parameters
     ----------
     step : NetworkStep
+        The network, its inputs and its ring-buffer rows (:class:`sysid.export.spec.NetworkStep`).
     dtype : {"float64", "float32"}
     meta : dict, optional
         Extra ``metadata_props`` (values JSON-encoded unless strings).
@@ -183,6 +184,7 @@ def build_controller_graph(step: ControllerStep, dtype: str = "float64", meta: d
     Parameters
     ----------
     step : ControllerStep
+        Both networks, the gain, the command range and the shared rows.
     dtype : {"float64", "float32"}
     meta : dict, optional
         Extra ``metadata_props``.

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from sysid._cli import add_stride_option
 from sysid._errors import DataError
 from sysid.fit._networks import _check_epochs, _common, _lm_kwargs, _print_metrics
 from sysid.networks.narx import NARX_PLATEAU, train_narx
@@ -56,7 +57,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tol", type=float, default=None,
                    help="relative improvement that --patience epochs must bring (default 3e-4 with --loss one-step, "
                         "1e-3 with simulation)")
-    p.add_argument("--stride", type=int, default=1, help="train on every k-th regressor row (default 1)")
+    add_stride_option(p, 1)
     p.add_argument("--resample", default=None, metavar="DT",
                    help="damper records: decimate every record to this sample interval (e.g. 5ms, 0.005) when "
                         "their rates differ; lags count samples, so mixed rates are refused without it")

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from sysid._cli import parse_floats
+from sysid._cli import add_frame_option, add_stride_option, add_synthetic_option, parse_floats
 from sysid._errors import DataError
 from sysid.data.options import add_data_options, records_from_args
 
@@ -34,8 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lag-step", type=int, default=1)
     p.add_argument("--i-max", type=float, default=None,
                    help="output clip in the command's unit (A, or V with --units i=V; default: max training command)")
-    p.add_argument("--stride", type=int, default=4,
-                   help="train on every k-th regressor row (1 kHz records are highly redundant; default 4)")
+    add_stride_option(p, 4, " (1 kHz records are highly redundant)")
     p.add_argument("--damper", default=None,
                    help="damper model for the force-tracking check: 'table1' or a bouc-wen model folder "
                         "(default: table1 for rotary_mr, none otherwise)")
@@ -46,12 +45,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--closed-loop-check", action="store_true",
                    help="also score the model in closed loop (sysid.control.validation) with --damper as the plant "
                         "on --frame")
-    p.add_argument("--frame", default="reference", metavar="reference|scaled|FILE",
-                   help="frame of the closed-loop check: the reference frame, the reference frame sized for the "
-                        "damper (scaled), or a frame file (JSON)")
-    p.add_argument("--synthetic", type=int, default=0, metavar="N",
-                   help="train on N records simulated from the --damper model (broadband motion, random command over "
-                        "the data's range) plus the measured records whose command changes (default 0: the records)")
+    add_frame_option(p, "the frame of the closed-loop check")
+    add_synthetic_option(p)
     _common(p, "10")
     p.set_defaults(run=run_inverse)
 
@@ -62,15 +57,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cycles", type=float, default=1.0, help="cycles per training record")
     p.add_argument("--lags", type=int, default=5, help="lags 0..L of x and xdot (paper: 5)")
     p.add_argument("--lag-step", type=int, default=1, help="lag spacing in samples (paper: 1; see the card)")
-    p.add_argument("--stride", type=int, default=2, help="train on every k-th regressor row (default 2)")
+    add_stride_option(p, 2)
     p.add_argument("--closed-loop-check", action="store_true",
                    help="also check the network in closed loop, realised by the exact inverse of --damper on "
                         "--frame (sysid.control.validation.ReferenceValidation)")
     p.add_argument("--fs", type=float, default=1000.0, metavar="HZ",
                    help="sample rate of the training motion: the rate the network runs at (default 1000)")
-    p.add_argument("--frame", default="reference", metavar="reference|scaled|FILE",
-                   help="the frame the controller is for: its first mode is f1 (unless --f1) and it carries the "
-                        "closed-loop check")
+    add_frame_option(p, "the frame the controller is for (its first mode is f1 unless --f1; it carries the "
+                        "closed-loop check)")
     p.add_argument("--damper", default="table1", metavar="DIR|table1",
                    help="the damper of the closed-loop check (and of --frame scaled): a Bouc-Wen card or table1")
     _common(p, "10,10")

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sysid._cli import add_frame_option
 from sysid._errors import DataError
 from sysid._io import file_sha256, read_json, write_json, write_text
 from sysid.data.options import add_data_options
@@ -214,9 +215,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g = add_data_options(p, datasets=None, title="your own damper records (instead of the bundled campaigns)")
     g.add_argument("--model", choices=("classic", "spencer"), default="spencer",
                    help="Bouc-Wen model to identify (default spencer, the richer model for real dampers)")
-    g.add_argument("--frame", default="scaled", metavar="reference|scaled|FILE",
-                   help="the structure: the reference frame sized for the identified damper (scaled, default), the "
-                        "reference frame itself, or a frame file (JSON: masses, stiffnesses, damping, damper floor)")
+    add_frame_option(g, "the structure", default="scaled")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stage", default=None, help="run only this stage (and what it needs)")
     p.add_argument("--force", action="store_true", help="recompute even when the content key is unchanged")

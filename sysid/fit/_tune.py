@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from sysid._cli import add_frame_option, add_stride_option, add_synthetic_option
 from sysid._errors import DataError
 from sysid.data.options import add_data_options
 
@@ -53,13 +54,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "or in closed loop on the reference frame (sysid.control.validation); closed-loop also "
                         "searches the force history the network reads in the loop (desired or measured). "
                         "reference: offline NRMSE (default) or the closed-loop deviation from the F+NS law")
-    p.add_argument("--stride", type=int, default=4, help="use every k-th training row (inverse; default 4)")
-    p.add_argument("--frame", default="reference", metavar="reference|scaled|FILE",
-                   help="closed-loop objectives: the frame (reference, the reference frame sized for --damper, or "
-                        "a frame file)")
-    p.add_argument("--synthetic", type=int, default=0, metavar="N",
-                   help="inverse: train on N records simulated from the --damper model plus the measured records "
-                        "whose command changes")
+    add_stride_option(p, 4, " (inverse)")
+    add_frame_option(p, "closed-loop objectives")
+    add_synthetic_option(p, "inverse: ")
     # narx
     p.add_argument("--inputs", default=None)
     p.add_argument("--output", default=None)

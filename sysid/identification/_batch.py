@@ -28,7 +28,7 @@ try:  # the integrators are private to the simulator module; fall back if they m
     from sysid.models.bouc_wen import _classic_kernel, _spencer_kernel
 
     @nb.njit(parallel=True, cache=False)
-    def _multi_classic(P, dts, X, V, I, off, rk_h, out):  # pragma: no cover - compiled
+    def _multi(P, dts, X, V, I, off, rk_h, out, spencer):  # pragma: no cover - compiled
         B = P.shape[0]
         R = dts.shape[0]
         for t in nb.prange(B * R):
@@ -38,25 +38,14 @@ try:  # the integrators are private to the simulator module; fall back if they m
             a1 = off[r + 1]
             z = np.empty(a1 - a0)
             u = np.empty(a1 - a0)
-            _classic_kernel(P[b], dts[r], X[a0:a1], V[a0:a1], I[a0:a1], 0.0, I[a0], rk_h, out[b, a0:a1], z, u)
+            if spencer:
+                y = np.empty(a1 - a0)
+                _spencer_kernel(P[b], dts[r], X[a0:a1], V[a0:a1], I[a0:a1], 0.0, I[a0], rk_h, out[b, a0:a1], z, u, y)
+            else:
+                _classic_kernel(P[b], dts[r], X[a0:a1], V[a0:a1], I[a0:a1], 0.0, I[a0], rk_h, out[b, a0:a1], z, u)
         return out
 
-    @nb.njit(parallel=True, cache=False)
-    def _multi_spencer(P, dts, X, V, I, off, rk_h, out):  # pragma: no cover - compiled
-        B = P.shape[0]
-        R = dts.shape[0]
-        for t in nb.prange(B * R):
-            b = t % B
-            r = t // B
-            a0 = off[r]
-            a1 = off[r + 1]
-            z = np.empty(a1 - a0)
-            u = np.empty(a1 - a0)
-            y = np.empty(a1 - a0)
-            _spencer_kernel(P[b], dts[r], X[a0:a1], V[a0:a1], I[a0:a1], 0.0, I[a0], rk_h, out[b, a0:a1], z, u, y)
-        return out
-
-    _KERNELS = {ClassicBoucWen: _multi_classic, SpencerBoucWen: _multi_spencer}
+    _KERNELS = {ClassicBoucWen: _multi, SpencerBoucWen: _multi}
 except ImportError:  # pragma: no cover - depends on the simulator's internals
     _KERNELS = {}
 
@@ -110,6 +99,6 @@ def simulate_records(model_cls: type, P: np.ndarray, pack: Pack, rk_h: float) ->
         return out
     old = nb.set_parallel_chunksize(1)  # dynamic scheduling: records differ in length
     try:
-        return kern(P, pack.dts, pack.x, pack.v, pack.i, pack.off, float(rk_h), out)
+        return kern(P, pack.dts, pack.x, pack.v, pack.i, pack.off, float(rk_h), out, model_cls is SpencerBoucWen)
     finally:
         nb.set_parallel_chunksize(old)

@@ -289,28 +289,18 @@ def _spencer_kernel(p, dt, x, v, cur, z0, u0, rk_h, force, zout, uout, yout):
 
 
 @nb.njit(cache=True, parallel=True)
-def _classic_batch(P, dt, x, v, cur, rk_h, out):
+def _batch(P, dt, x, v, cur, rk_h, out, spencer):
+    """Force of each parameter row ``P[b]`` on one record: the classic kernel, or Spencer's if ``spencer``."""
     B = P.shape[0]
     N = x.shape[0]
     for b in nb.prange(B):
         zt = np.empty(N)
         ut = np.empty(N)
         ft = np.empty(N)
-        _classic_kernel(P[b], dt, x, v, cur, 0.0, cur[0], rk_h, ft, zt, ut)
-        out[b, :] = ft
-    return out
-
-
-@nb.njit(cache=True, parallel=True)
-def _spencer_batch(P, dt, x, v, cur, rk_h, out):
-    B = P.shape[0]
-    N = x.shape[0]
-    for b in nb.prange(B):
-        zt = np.empty(N)
-        ut = np.empty(N)
-        yt = np.empty(N)
-        ft = np.empty(N)
-        _spencer_kernel(P[b], dt, x, v, cur, 0.0, cur[0], rk_h, ft, zt, ut, yt)
+        if spencer:
+            _spencer_kernel(P[b], dt, x, v, cur, 0.0, cur[0], rk_h, ft, zt, ut, np.empty(N))
+        else:
+            _classic_kernel(P[b], dt, x, v, cur, 0.0, cur[0], rk_h, ft, zt, ut)
         out[b, :] = ft
     return out
 
@@ -562,11 +552,9 @@ def simulate_batch(model: type[_DamperModel] | _DamperModel, P, dt: float, x, v,
         raise ValueError(f"P must have {len(cls.param_names())} columns for {cls.__name__}, got {P.shape[1]}")
     x, v, i = _as_inputs(x, v, i)
     out = np.empty((P.shape[0], x.size))
-    if cls is ClassicBoucWen:
-        return _classic_batch(P, float(dt), x, v, i, rk_h, out)
-    if cls is SpencerBoucWen:
-        return _spencer_batch(P, float(dt), x, v, i, rk_h, out)
-    raise TypeError(f"unknown damper model {cls!r}")
+    if cls not in (ClassicBoucWen, SpencerBoucWen):
+        raise TypeError(f"unknown damper model {cls!r}")
+    return _batch(P, float(dt), x, v, i, rk_h, out, cls is SpencerBoucWen)
 
 
 def simulate_reference(model: _DamperModel, dt: float, x, v, i, *, rtol: float = 1e-10,
