@@ -37,19 +37,11 @@ from pathlib import Path  # noqa: E402
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sysid.control import (  # noqa: E402
-    NNMRC,
-    ClosedLoop,
-    ExactInverseFNS,
-    PassiveViscous,
-    Scenario,
-    calibrate,
-    harmonic_scenario,
-    paper_harmonic,
-    reference_frame,
-    simulate_solve_ivp,
-    sweep,
-)
+from sysid.control.calibration import calibrate  # noqa: E402
+from sysid.control.controllers import NNMRC, ExactInverseFNS, PassiveViscous  # noqa: E402
+from sysid.control.excitation import paper_harmonic, sweep  # noqa: E402
+from sysid.control.simulate import ClosedLoop, Scenario, harmonic_scenario, simulate_solve_ivp  # noqa: E402
+from sysid.control.structure import reference_frame  # noqa: E402
 from sysid.evaluate import EvalConfig, evaluate  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test fixture's stand-in networks

@@ -299,6 +299,14 @@ def _median(vals: list[float | None]) -> float | None:
     return statistics.median(got)
 
 
+def _report(results: dict, who: str, seed: int, r: dict, steps: str = "epochs", timed: bool = True) -> None:
+    """Keep one run's result and print its line."""
+    results[who].append(r)
+    took = f" in {r['train_s']:.2f} s" if timed else ""
+    print(f"{who:<6} seed {seed}: time to MSE 1e-3 {_fmt(r['time_to_target_s'], '.3f')} s, "
+          f"test MSE {r['test_mse']:.4e}, {r['epochs']} {steps} ({r['stop_reason']}){took}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1 seed, shorter peer runs, smaller memory check")
@@ -358,34 +366,15 @@ def main(argv: list[str] | None = None) -> int:
     for s in seeds:
         r = run_ours(s, data, epochs=1000)
         r["time_to_target_s"] = best_time(run_ours, s)
-        results["ours"].append(r)
-        print(
-            f"ours   seed {s}: time to MSE 1e-3 {_fmt(r['time_to_target_s'], '.3f')} s, "
-            f"test MSE {r['test_mse']:.4e}, {r['epochs']} epochs ({r['stop_reason']}) in {r['train_s']:.2f} s"
-        )
+        _report(results, "ours", s, r)
         if peer_version is not None:
             r = run_peer(s, data, epochs=peer_epochs)
             r["time_to_target_s"] = best_time(run_peer, s)
-            results["peer"].append(r)
-            print(
-                f"peer   seed {s}: time to MSE 1e-3 {_fmt(r['time_to_target_s'], '.3f')} s, "
-                f"test MSE {r['test_mse']:.4e}, {r['epochs']} epochs ({r['stop_reason']}) in {r['train_s']:.2f} s"
-            )
+            _report(results, "peer", s, r)
         if not args.no_scipy:
-            r = run_scipy(s, data, max_nfev=30 if args.quick else 120)
-            results["scipy"].append(r)
-            print(
-                f"scipy  seed {s}: time to MSE 1e-3 {_fmt(r['time_to_target_s'], '.3f')} s, "
-                f"test MSE {r['test_mse']:.4e}, {r['epochs']} jacobians ({r['stop_reason']}) "
-                f"in {r['train_s']:.2f} s"
-            )
+            _report(results, "scipy", s, run_scipy(s, data, max_nfev=30 if args.quick else 120), "jacobians")
         if not args.no_adam:
-            r = run_adam(s, data, time_cap_s=15.0 if args.quick else 30.0)
-            results["adam"].append(r)
-            print(
-                f"adam   seed {s}: time to MSE 1e-3 {_fmt(r['time_to_target_s'], '.3f')} s, "
-                f"test MSE {r['test_mse']:.4e}, {r['epochs']} epochs ({r['stop_reason']})"
-            )
+            _report(results, "adam", s, run_adam(s, data, time_cap_s=15.0 if args.quick else 30.0), timed=False)
 
     med = {k: _median([r["time_to_target_s"] for r in v]) for k, v in results.items() if v}
     ours = med["ours"]

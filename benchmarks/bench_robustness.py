@@ -37,18 +37,11 @@ from pathlib import Path  # noqa: E402
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sysid.control import (  # noqa: E402
-    NNMRC,
-    ClippedOptimal,
-    ClosedLoop,
-    ConstantCurrent,
-    ExactInverseFNS,
-    PassiveViscous,
-    calibrate,
-    harmonic_scenario,
-    paper_harmonic,
-)
+from sysid.control.calibration import calibrate  # noqa: E402
+from sysid.control.controllers import NNMRC, ClippedOptimal, ConstantCurrent, ExactInverseFNS, PassiveViscous  # noqa: E402
+from sysid.control.excitation import paper_harmonic  # noqa: E402
 from sysid.control.mismatch import card_covariance  # noqa: E402
+from sysid.control.simulate import ClosedLoop, harmonic_scenario  # noqa: E402
 from sysid.evaluate import EvalConfig  # noqa: E402
 from sysid.evaluate.robustness import plan_robustness, run_robustness  # noqa: E402
 

@@ -25,7 +25,13 @@ from sysid.control import (
     with_force_history,
 )
 from sysid.control.simulate import harmonic_scenario
-from sysid.control.validation import VALIDATION_RATIOS, InverseValidation, ReferenceValidation, law_deviation
+from sysid.control.validation import (
+    VALIDATION_RATIOS,
+    VALIDATION_SEEDS,
+    InverseValidation,
+    ReferenceValidation,
+    law_deviation,
+)
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +78,6 @@ def test_force_history_changes_the_loop_only_through_the_past_lags(inv):
 def test_validation_avoids_the_acceptance_frequencies_and_seeds():
     """Every validation harmonic is at least 5% in frequency from the harmonic acceptance case and from every sweep
     point of the full and the quick protocol; the validation seeds are not the evaluation's random seeds."""
-    from sysid.control.validation import VALIDATION_SEEDS
     from sysid.evaluate import EvalConfig, acceptance_frequency_ratios
 
     ratio = paper_harmonic().omega / ClosedLoop(reference_frame()).omega1
@@ -95,20 +100,30 @@ def test_validation_baseline_is_the_exact_inverse(validation):
 def test_validation_ranks_a_trained_inverse_above_a_constant_current(validation, inv):
     """A trained inverse costs little against the exact inverse; 0 A (a passive-off damper) costs a lot.
 
-    At resonance the 0 A damper gives about 150 mm against the exact inverse's 19 mm (docs/method.md section 6); off
-    resonance (0.9 and 1.15 f1 here) and over a short random record the gap is smaller, about 1.7x on average,
-    so the bound is 1.3x and at least 0.4 above the trained network; the stand-in network is within 50% of the
-    exact inverse everywhere.
+    The score is the random record's ratio (the harmonics are reported, not scored). At resonance the 0 A damper
+    gives about 150 mm against the exact inverse's 19 mm (docs/method.md section 6); over a short random record
+    the gap is smaller (measured 1.42x against the stand-in's 1.10x), so the bounds are 1.3x and 0.2 above the
+    trained network; off resonance the 0 A damper is worse still (2.5x at 0.9 f1), which the worst ratio, over
+    every case, must show. The stand-in network is within 50% of the exact inverse everywhere.
     """
     good = validation.evaluate(inv)
     zero = validation.evaluate(with_force_history(inv, "desired"), i_max=1e-9)  # current clipped to ~0 A
     assert 0.5 < good["score"] < 1.5 and good["max_ratio"] < 1.5
-    assert zero["score"] > max(1.3, good["score"] + 0.4)
+    assert [c["scored"] for c in good["cases"]] == [False, False, True]
+    assert good["score"] == pytest.approx(good["cases"][2]["ratio"], rel=1e-12)
+    assert zero["score"] > max(1.3, good["score"] + 0.2)
+    assert zero["max_ratio"] == pytest.approx(max(c["ratio"] for c in zero["cases"]), rel=1e-12)
+    assert zero["max_ratio"] > 2.0
     assert good == validation.evaluate(inv)  # deterministic
     assert len(good["cases"]) == 3 and all(c["x5"] > 0 for c in good["cases"])
     # a 0 A current everywhere is the passive-off damper: same responses as ConstantCurrent(0)
     off = validation._x5(ConstantCurrent(current=0.0))
     assert np.allclose([c["x5"] for c in zero["cases"]], off, rtol=1e-3)
+
+
+def test_validation_scores_the_harmonics_without_random_records():
+    only_h = InverseValidation(ratios=(0.9, 1.15), seeds=(), n_transient=20, n_measure=3)
+    assert only_h.scored.tolist() == [True, True]
 
 
 def test_validation_refuses_bad_settings():
@@ -205,7 +220,7 @@ def test_reference_cli_closed_loop_check(tmp_path):
                        timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     v = json.loads((out / "card.json").read_text())["closed_loop"]["validation"]
-    assert len(v["cases"]) == len(VALIDATION_RATIOS) + 2 and np.isfinite(v["law_deviation"])
+    assert len(v["cases"]) == len(VALIDATION_RATIOS) + len(VALIDATION_SEEDS) and np.isfinite(v["law_deviation"])
     assert "## Closed loop" in (out / "model_card.md").read_text()
 
 

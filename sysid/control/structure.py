@@ -69,7 +69,26 @@ def _positive_vector(name: str, value, unit: str) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ModalResponse:
+class _Modes:
+    """Natural frequencies and mass-normalised mode shapes, ascending (the fields both mode sets share)."""
+
+    omega: np.ndarray
+    freq_hz: np.ndarray
+    shapes: np.ndarray
+
+    @property
+    def first_omega(self) -> float:
+        """First natural circular frequency [rad/s]."""
+        return float(self.omega[0])
+
+    @property
+    def first_shape(self) -> np.ndarray:
+        """First mass-normalised mode shape, shape (n,) [kg^-1/2] (a copy)."""
+        return self.shapes[:, 0].copy()
+
+
+@dataclass(frozen=True)
+class ModalResponse(_Modes):
     """Undamped modes of a frame, with the classical structural damping ratios.
 
     Attributes
@@ -88,25 +107,15 @@ class ModalResponse:
         Modal participation factors for base excitation ``u_i^T M 1`` [kg^1/2].
     """
 
-    omega: np.ndarray
-    freq_hz: np.ndarray
-    shapes: np.ndarray
     damping_ratios: np.ndarray
     participation: np.ndarray
 
-    @property
-    def omega0(self) -> float:
-        """First natural circular frequency [rad/s]."""
-        return float(self.omega[0])
-
-    @property
-    def u0(self) -> np.ndarray:
-        """First mass-normalised mode shape, shape (n,) [kg^-1/2]."""
-        return self.shapes[:, 0].copy()
+    omega0 = _Modes.first_omega
+    u0 = _Modes.first_shape
 
 
 @dataclass(frozen=True)
-class LockedModes:
+class LockedModes(_Modes):
     """Modes of the frame with the damper link locked (``w^T x = 0``).
 
     Attributes
@@ -120,19 +129,8 @@ class LockedModes:
         (``w @ shapes = 0``) [kg^-1/2].
     """
 
-    omega: np.ndarray
-    freq_hz: np.ndarray
-    shapes: np.ndarray
-
-    @property
-    def omega_inf(self) -> float:
-        """First natural circular frequency with the damper locked [rad/s]."""
-        return float(self.omega[0])
-
-    @property
-    def u_inf(self) -> np.ndarray:
-        """First locked mode shape, shape (n,) [kg^-1/2]."""
-        return self.shapes[:, 0].copy()
+    omega_inf = _Modes.first_omega  # with the damper locked
+    u_inf = _Modes.first_shape
 
 
 @dataclass(frozen=True)

@@ -13,11 +13,17 @@ back through the structure. This module measures an inverse model where it is us
   harmonics at frequency ratios at least 5% away from every acceptance frequency (the harmonic case's
   0.974 f1 and every point of the full and the quick sweep over 0.8-1.4 f1, whose spacing leaves no gap of
   5% inside the band): 0.7, 0.75, 1.5 and 1.6 f1 at the paper's base acceleration; and Kanai-Tajimi random
-  records with their own seeds (default 101, 102; the evaluation's records use seeds 0-4 by default and
+  records with their own seeds (default 101-104; the evaluation's records use seeds 0-4 by default and
   refuse these);
-* score: the mean over the excitations of ``x5(inverse network) / x5(exact inverse)`` (cycle-peak RMS of
-  the top-floor displacement for harmonics, RMS for random records). 1 means the network costs nothing;
-  an unstable or diverging loop scores ``inf``.
+* score: the mean over the **random records** of ``x5(inverse network) / x5(exact inverse)`` (RMS of the
+  top-floor displacement); 1 means the network costs nothing; an unstable or diverging loop scores ``inf``.
+  The harmonics are reported beside it (cycle-peak RMS) and count in the worst ratio, not in the score:
+  the frequencies the 5% rule leaves lie outside the band the frame is designed for and the reference
+  network is trained on, and move the frame far less than the acceptance cases (x5 of 8-14 mm against
+  19-33 mm for the reference case), so they do not rank networks by what the acceptance measures. Scored on
+  them, a search on the bundled case picked a one-lag, six-neuron inverse network (current NRMSE 0.73) and
+  a reference network 44% off the law at resonance. The random records, with their own seeds, move the
+  damped frame where it responds. Without random records (``seeds=()``) the harmonics are scored.
 
 The hyperparameter search uses the score (``python -m sysid.fit tune inverse --objective closed-loop``) and
 the inverse card reports it.
@@ -53,8 +59,9 @@ __all__ = ["CAVEAT_REFERENCE_DEVIATION", "CAVEAT_SPREAD", "InverseValidation", "
 #: harmonic validation frequencies [omega / omega1]: at least 5% from the harmonic acceptance case (0.974 f1) and
 #: from every sweep point of the full and the quick protocol (0.8-1.4 f1; sysid.evaluate.acceptance_frequency_ratios)
 VALIDATION_RATIOS = (0.7, 0.75, 1.5, 1.6)
-#: seeds of the random validation records (the evaluation's random records use other seeds, 0-4 by default)
-VALIDATION_SEEDS = (101, 102)
+#: seeds of the random validation records, the ones the searches score on (the evaluation's random records use
+#: other seeds, 0-4 by default)
+VALIDATION_SEEDS = (101, 102, 103, 104)
 
 
 class InverseValidation:
@@ -62,10 +69,9 @@ class InverseValidation:
 
     Parameters
     ----------
-    frame : ShearFrame, optional
-        Default :func:`~sysid.control.structure.reference_frame`.
-    damper : Plant, ClassicBoucWen, SpencerBoucWen or str, optional
-        Damper in the loop (default the paper's Table 1); see :class:`~sysid.control.simulate.ClosedLoop`.
+    frame, damper : optional
+        The frame and the plant of the loop, as in :class:`~sysid.control.simulate.ClosedLoop` (default the
+        reference frame and the paper's Table 1 damper).
     ratios : sequence of float
         Harmonic validation frequency ratios ``omega / omega1``.
     seeds : sequence of int
@@ -103,6 +109,9 @@ class InverseValidation:
         self._harm = sweep(self.loop.omega1, self.ratios) if self.ratios else []
         self._rand = [kanai_tajimi(random_duration, self.loop.dt, seed=s) for s in self.seeds]
         self.labels = [f"harmonic {r:g} f1" for r in self.ratios] + [f"random seed {s}" for s in self.seeds]
+        # the cases the score averages: the random records, or the harmonics when there are none (module docstring)
+        n_h = len(self.ratios)
+        self.scored = np.array([not self.seeds] * n_h + [True] * len(self.seeds), dtype=bool)
         self.baseline = self._x5(ExactInverseFNS(g=self.g))
 
     def _x5(self, controller) -> np.ndarray:
@@ -121,20 +130,26 @@ class InverseValidation:
         Returns
         -------
         dict
-            ``score`` (mean ratio, lower is better, ``inf`` when any response is not finite), ``max_ratio``,
-            and ``cases``: one row per excitation with ``x5`` of the network and of the exact inverse [m].
+            ``score`` (mean ratio over the scored cases, lower is better, ``inf`` when any response is not
+            finite), ``max_ratio`` (worst over every case), ``scored_on``, and ``cases``: one row per excitation
+            with ``x5`` of the network and of the exact inverse [m] and whether it is scored.
         """
         x5 = self._x5(FNSNNInverse(g=self.g, inverse_policy=inverse, i_max=i_max))
         ratio = x5 / self.baseline
         ok = bool(np.all(np.isfinite(ratio)))
         return {
-            "score": float(ratio.mean()) if ok else math.inf,
+            "score": float(ratio[self.scored].mean()) if ok else math.inf,
             "max_ratio": float(ratio.max()) if ok else math.inf,
+            "scored_on": self._scored_on(),
             "g": self.g,
             "measure": "x5 of FNSNNInverse / x5 of ExactInverseFNS (cycle-peak RMS for harmonics, RMS for random)",
-            "cases": [{"excitation": lab, "x5": float(a), "x5_exact_inverse": float(b), "ratio": float(c)}
-                      for lab, a, b, c in zip(self.labels, x5, self.baseline, ratio, strict=True)],
+            "cases": [{"excitation": lab, "x5": float(a), "x5_exact_inverse": float(b), "ratio": float(c),
+                       "scored": bool(k)}
+                      for lab, a, b, c, k in zip(self.labels, x5, self.baseline, ratio, self.scored, strict=True)],
         }
+
+    def _scored_on(self) -> str:
+        return "the random records" if self.seeds else "the harmonics"
 
 
 #: a reference network whose force departs from the ideal law by more than this relative RMS on the loop's own
@@ -186,29 +201,33 @@ class ReferenceValidation(InverseValidation):
         Returns
         -------
         dict
-            ``law_deviation`` (largest over the excitations; ``law_deviation_mean``: the mean, which
-            ``tune reference --objective closed-loop`` minimises), ``x5_ratio`` (mean of x5 against the ideal law
-            through the same exact inverse), ``spread`` (largest per-cycle spread of the harmonic x5 peaks, as
-            a fraction of J), and one row per excitation in ``cases``.
+            ``law_deviation`` (largest over the excitations; ``law_deviation_mean``: the mean over the scored
+            cases, which ``tune reference --objective closed-loop`` minimises), ``x5_ratio`` (mean over the scored
+            cases of x5 against the ideal law through the same exact inverse), ``spread`` (largest per-cycle
+            spread of the harmonic x5 peaks, as a fraction of J), ``scored_on``, and one row per excitation in
+            ``cases``.
         """
         ctl = ReferenceNNExactInverse(g=self.g, reference_policy=reference, i_max=i_max)
         scs = [harmonic_scenario(ctl, e, n_transient=self.n_transient, n_measure=self.n_measure, record=True)
                for e in self._harm]
         scs += [random_scenario(ctl, e, record=True) for e in self._rand]
         cases = []
-        for lab, r, sc, base in zip(self.labels, self.loop.run(scs, threads=self.threads), scs, self.baseline,
-                                    strict=True):
+        for lab, r, sc, base, k in zip(self.labels, self.loop.run(scs, threads=self.threads), scs, self.baseline,
+                                       self.scored, strict=True):
             m = r.metrics()
             x5 = m["x5"] if sc.period > 0 else m["x5_rms"]
             dev = law_deviation(r, self.g, self.loop.omega1)
             cases.append({"excitation": lab, "x5": float(x5), "x5_ideal_law": float(base), "ratio": float(x5 / base),
-                          "law_deviation": dev, "spread": float(m.get("x5_spread", 0.0)) if sc.period > 0 else None})
+                          "law_deviation": dev, "spread": float(m.get("x5_spread", 0.0)) if sc.period > 0 else None,
+                          "scored": bool(k)})
         ok = all(math.isfinite(c["ratio"]) and math.isfinite(c["law_deviation"]) for c in cases)
         spreads = [c["spread"] for c in cases if c["spread"] is not None]
+        scored = [c for c in cases if c["scored"]]
         return {
             "law_deviation": max(c["law_deviation"] for c in cases) if ok else math.inf,
-            "law_deviation_mean": float(np.mean([c["law_deviation"] for c in cases])) if ok else math.inf,
-            "x5_ratio": float(np.mean([c["ratio"] for c in cases])) if ok else math.inf,
+            "law_deviation_mean": float(np.mean([c["law_deviation"] for c in scored])) if ok else math.inf,
+            "x5_ratio": float(np.mean([c["ratio"] for c in scored])) if ok else math.inf,
+            "scored_on": self._scored_on(),
             "spread": max(spreads) if spreads else 0.0,
             "g": self.g,
             "measure": "g x reference NN through the exact inverse vs the ideal F+NS law through the exact inverse",

@@ -216,7 +216,9 @@ def network_sources(step: NetworkStep, dtype: str = "float64") -> dict[str, str]
     Parameters
     ----------
     step : NetworkStep
+        The network with its inputs, lags and ring-buffer rows.
     dtype : {"float64", "float32"}
+        The C ``real`` type.
 
     Returns
     -------
@@ -266,7 +268,9 @@ def controller_sources(step: ControllerStep, dtype: str = "float64") -> dict[str
     Parameters
     ----------
     step : ControllerStep
+        Both networks, the gain, the command range and the shared rows.
     dtype : {"float64", "float32"}
+        The C ``real`` type.
 
     Returns
     -------

@@ -115,8 +115,13 @@ class _Builder:
         return self.op("Slice", [full, self.const("s0", [0], np.int64), self.const("s1", [depth], np.int64),
                                  self.const("sax", [1], np.int64)], out=out)
 
-    def model(self, name: str, inputs: list[Any], outputs: list[Any], doc: str, meta: dict[str, Any]) -> Any:
-        graph = self.helper.make_graph(self.nodes, name, inputs, outputs, initializer=self.inits, doc_string=doc)
+    def model(self, name: str, inputs: dict[str, list[int]], outputs: dict[str, list[int]], doc: str,
+              meta: dict[str, Any]) -> Any:
+        """The checked model of the graph built so far; ``inputs`` and ``outputs`` map tensor names to shapes."""
+        info = self.helper.make_tensor_value_info
+        graph = self.helper.make_graph(self.nodes, name, [info(k, self.elem, v) for k, v in inputs.items()],
+                                       [info(k, self.elem, v) for k, v in outputs.items()],
+                                       initializer=self.inits, doc_string=doc)
         m = self.helper.make_model(graph, producer_name="sysid.export", opset_imports=[
             self.helper.make_opsetid("", OPSET)])
         m.ir_version = IR_VERSION
@@ -155,7 +160,6 @@ def build_network_graph(step: NetworkStep, dtype: str = "float64", meta: dict[st
     onnx.ModelProto
     """
     b = _Builder(dtype)
-    h = b.helper
     R, D = len(step.rows), step.depth
     n_in = len(step.inputs)
     cur = "u"
@@ -169,13 +173,9 @@ def build_network_graph(step: NetworkStep, dtype: str = "float64", meta: dict[st
     b.push(new_cur, "state", R, D, out="state_out")
     doc = (f"sysid {step.output} network step: u = [{', '.join(step.inputs)}] (current sample), state rows "
            f"[{', '.join(step.rows)}], state[:, j] = sample t-1-j; outputs y = {step.output}(t), state_out.")
-    return b.model(
-        step.name,
-        [h.make_tensor_value_info("u", b.elem, [n_in]), h.make_tensor_value_info("state", b.elem, [R, D])],
-        [h.make_tensor_value_info("y", b.elem, [1]), h.make_tensor_value_info("state_out", b.elem, [R, D])],
-        doc, {"sysid.inputs": list(step.inputs), "sysid.output": step.output, "sysid.state_rows": list(step.rows),
-              **(meta or {})},
-    )
+    return b.model(step.name, {"u": [n_in], "state": [R, D]}, {"y": [1], "state_out": [R, D]}, doc,
+                   {"sysid.inputs": list(step.inputs), "sysid.output": step.output,
+                    "sysid.state_rows": list(step.rows), **(meta or {})})
 
 
 def build_controller_graph(step: ControllerStep, dtype: str = "float64", meta: dict[str, Any] | None = None) -> Any:
@@ -194,7 +194,6 @@ def build_controller_graph(step: ControllerStep, dtype: str = "float64", meta: d
     onnx.ModelProto
     """
     b = _Builder(dtype)
-    h = b.helper
     R, D, M = len(step.rows), step.depth, len(step.inputs)
     # sources of each row's current value in [u..., 0, f_des, f_ref, i_cmd]
     src = {s: k for k, s in enumerate(step.inputs)}
@@ -227,11 +226,6 @@ def build_controller_graph(step: ControllerStep, dtype: str = "float64", meta: d
     b.push(cur3, "state", R, D, out="state_out")
     doc = (f"sysid NN-MRC controller step: u = [{', '.join(step.inputs)}] (current sample), state rows "
            f"[{', '.join(step.rows)}], state[:, j] = sample t-1-j; outputs i_cmd [A], f_des [N], state_out.")
-    return b.model(
-        step.name,
-        [h.make_tensor_value_info("u", b.elem, [M]), h.make_tensor_value_info("state", b.elem, [R, D])],
-        [h.make_tensor_value_info("i_cmd", b.elem, [1]), h.make_tensor_value_info("f_des", b.elem, [1]),
-         h.make_tensor_value_info("state_out", b.elem, [R, D])],
-        doc, {"sysid.inputs": list(step.inputs), "sysid.outputs": ["i_cmd", "f_des"],
-              "sysid.state_rows": list(step.rows), **(meta or {})},
-    )
+    return b.model(step.name, {"u": [M], "state": [R, D]}, {"i_cmd": [1], "f_des": [1], "state_out": [R, D]}, doc,
+                   {"sysid.inputs": list(step.inputs), "sysid.outputs": ["i_cmd", "f_des"],
+                    "sysid.state_rows": list(step.rows), **(meta or {})})

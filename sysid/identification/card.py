@@ -61,24 +61,19 @@ def _fit_block(lf: LevelFit) -> dict[str, Any]:
     return res
 
 
-def _flat_parameters(fitter: BoucWenFitter) -> dict[str, dict[str, Any]]:
+def _flat_parameters(fitter: BoucWenFitter, which: str = "parameters") -> dict[str, dict[str, Any]]:
+    """Every level's ``parameters`` (the fitted ones, plus the simulator's fixed ones) or ``model_parameters``
+    in one table, a level's names tagged with its current (``alpha[0.5A]``) in a per-current fit."""
     out: dict[str, dict[str, Any]] = {}
     for lf in fitter.fits_:
         tag = "" if lf.current is None else f"[{lf.current:.4g}A]"
-        for name, d in lf.parameters.items():
+        for name, d in getattr(lf, which).items():
             out[name + tag] = d
+        if which != "parameters":
+            continue
         for name, (val, why) in lf.parameterisation.fixed_model.items():
             out[name + tag] = {"value": val, "stderr": None, "min": val, "max": val, "vary": False, "unit": "-",
                                "description": "simulator parameter", "note": why}
-    return out
-
-
-def _flat_model_parameters(fitter: BoucWenFitter) -> dict[str, dict[str, Any]]:
-    out: dict[str, dict[str, Any]] = {}
-    for lf in fitter.fits_:
-        tag = "" if lf.current is None else f"[{lf.current:.4g}A]"
-        for name, d in lf.model_parameters.items():
-            out[name + tag] = d
     return out
 
 
@@ -379,7 +374,7 @@ def build_card(out_dir: str | Path, fitter: BoucWenFitter, train: Sequence[Dampe
         "dataset": dataset,
         "estimator": {k: v for k, v in fitter.get_params().items()},
         "parameters": _flat_parameters(fitter),
-        "model_parameters": _flat_model_parameters(fitter),
+        "model_parameters": _flat_parameters(fitter, "model_parameters"),
         "fit": {("joint" if lf.current is None else f"{lf.current:.4g} A"): _fit_block(lf) for lf in fitter.fits_},
         "identifiability": {
             "fixed": {k: v["note"] for k, v in _flat_parameters(fitter).items() if not v["vary"]},

@@ -157,18 +157,17 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+_LEVEL_FORMATS = {"amplitude": lambda v: f"{1e3 * v:.3g} mm", "frequency": lambda v: f"{v:.3g} Hz",
+                  "current": lambda v: f"{v:.3g} A"}
+
+
 def _level(v: Any, factor: str) -> str:
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "n/a"
     if isinstance(v, str):
         return v
-    if factor == "amplitude":
-        return f"{1e3 * float(v):.3g} mm"
-    if factor == "frequency":
-        return f"{float(v):.3g} Hz"
-    if factor == "current":
-        return f"{float(v):.3g} A"
-    return f"{v}"
+    fmt = _LEVEL_FORMATS.get(factor)
+    return f"{v}" if fmt is None else fmt(float(v))
 
 
 def by_factor(rows: Iterable[dict[str, Any]], factors: Sequence[str] = FACTORS) -> dict[str, dict[str, Any]]:

@@ -145,12 +145,22 @@ def closed_loop_md(closed: dict[str, Any]) -> str:
     v = closed.get("validation")
     if v is None:
         return text + " No closed-loop check was run (`--closed-loop-check`)."
-    rows = [(c["excitation"], 1e3 * c["x5"], 1e3 * c["x5_exact_inverse"], c["ratio"]) for c in v["cases"]]
+    rows = [(c["excitation"], 1e3 * c["x5"], 1e3 * c["x5_exact_inverse"], c["ratio"], _scored(c)) for c in v["cases"]]
     return (text + "\n\nClosed-loop validation (`sysid.control.validation`): the reference frame with the MR "
             f"damper, the ideal F+NS law at g = {v['g']:.0f} N/m realised by this network vs by the exact "
             "Bouc-Wen inverse, on excitations that are not the acceptance cases of `sysid.evaluate`. "
-            f"Score (mean ratio): **{v['score']:.4g}**, worst {v['max_ratio']:.4g}.\n\n"
-            + md_table(["excitation", "x5 network [mm]", "x5 exact inverse [mm]", "ratio"], rows))
+            f"Score (mean ratio over {v.get('scored_on', 'the excitations')}): **{v['score']:.4g}**, worst "
+            f"{v['max_ratio']:.4g}.{_SCORE_NOTE}\n\n"
+            + md_table(["excitation", "x5 network [mm]", "x5 exact inverse [mm]", "ratio", "scored"], rows))
+
+
+#: why the searches score the random validation records only (sysid.control.validation)
+_SCORE_NOTE = (" The harmonics, outside the band the acceptance covers, are reported: they move the frame far less "
+               "than the acceptance cases and rank networks poorly.")
+
+
+def _scored(case: dict[str, Any]) -> str:
+    return "yes" if case.get("scored", True) else "no"
 
 
 def reference_closed_loop_md(v: dict[str, Any]) -> str:
@@ -158,7 +168,7 @@ def reference_closed_loop_md(v: dict[str, Any]) -> str:
     from sysid.control.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 
     rows = [(c["excitation"], 1e3 * c["x5"], 1e3 * c["x5_ideal_law"], c["ratio"], c["law_deviation"],
-             "-" if c["spread"] is None else c["spread"]) for c in v["cases"]]
+             "-" if c["spread"] is None else c["spread"], _scored(c)) for c in v["cases"]]
     ok = v["law_deviation"] <= CAVEAT_REFERENCE_DEVIATION and v["spread"] <= CAVEAT_SPREAD
     verdict = ("The network follows the law in the loop (deviation at most "
                f"{100 * CAVEAT_REFERENCE_DEVIATION:.0f}%, spread at most {100 * CAVEAT_SPREAD:.0f}%)." if ok else
@@ -171,9 +181,10 @@ def reference_closed_loop_md(v: dict[str, Any]) -> str:
             f"damper, g = {v['g']:.0f} N/m x this network realised by the exact Bouc-Wen inverse, against the ideal "
             "F+NS law through the same inverse, on excitations that are not the acceptance cases of "
             "`sysid.evaluate`. Law deviation: relative RMS of the network's force against (g/2)(Ahat sgn(xdot) - x) "
-            f"on the loop's own trajectory. {verdict}\n\n"
+            f"on the loop's own trajectory; a search minimises its mean over {v.get('scored_on', 'the excitations')}."
+            f"{_SCORE_NOTE} {verdict}\n\n"
             + md_table(["excitation", "x5 network [mm]", "x5 ideal law [mm]", "ratio", "law deviation",
-                        "cycle spread"], rows))
+                        "cycle spread", "scored"], rows))
 
 
 def tracking_md(metrics: dict[str, Any], damper_desc: str | None) -> str:

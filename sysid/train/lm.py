@@ -175,37 +175,14 @@ def _lm_loop(
     def record() -> bool:
         gn = float(torch.linalg.vector_norm(grad_vec())) / N
         el = time.perf_counter() - t0
-        for k, v in (
-            ("epoch", epoch),
-            ("mu", mu),
-            ("loss", sse / N),
-            ("val_loss", val_loss),
-            ("grad_norm", gn),
-            ("perf", perf),
-            ("alpha", alpha),
-            ("beta", beta),
-            ("gamma", gamma),
-            ("time_s", el),
-        ):
+        row = {"epoch": epoch, "mu": mu, "loss": sse / N, "val_loss": val_loss, "grad_norm": gn, "perf": perf,
+               "alpha": alpha, "beta": beta, "gamma": gamma}
+        for k, v in row.items():
             hist[k].append(float(v))
+        hist["time_s"].append(float(el))
         if callback is None:
             return False
-        state = LMState(
-            epoch=epoch,
-            mu=mu,
-            loss=sse / N,
-            val_loss=val_loss,
-            grad_norm=gn,
-            perf=perf,
-            best_epoch=best_epoch,
-            best_val_loss=best_val,
-            val_fail=val_fail,
-            alpha=alpha,
-            beta=beta,
-            gamma=gamma,
-            elapsed_s=el,
-            params=p,
-        )
+        state = LMState(**row, best_epoch=best_epoch, best_val_loss=best_val, val_fail=val_fail, elapsed_s=el, params=p)
         return bool(callback(state))
 
     if record():

@@ -72,6 +72,17 @@ def _parse_mlp(model: nn.Module) -> list[tuple[nn.Linear, str]] | None:
     return layers
 
 
+def layer_slices(mlp: list[tuple[nn.Linear, str]]) -> list[tuple[int, int, int]]:
+    """``(weight start, bias start, end)`` of each layer in the flat parameter vector (weights, then bias)."""
+    out, o = [], 0
+    for lin, _ in mlp:
+        w = lin.weight.numel()
+        b = lin.bias.numel() if lin.bias is not None else 0
+        out.append((o, o + w, o + w + b))
+        o += w + b
+    return out
+
+
 
 class _ModuleProblem(_Problem):
     """Residual ``model(X) - y`` of a module; Jacobian by manual MLP backprop or torch.func."""
@@ -123,13 +134,7 @@ class _ModuleProblem(_Problem):
         if self.mode == "mlp":
             self.XT = X.T.contiguous()  # (d, n): parameter-major layout
             self.YT = y2.T.contiguous()  # (m, n)
-            self.layer_slices = []
-            o = 0
-            for lin, _ in mlp:
-                w = lin.weight.numel()
-                b = lin.bias.numel() if lin.bias is not None else 0
-                self.layer_slices.append((o, o + w, o + w + b))
-                o += w + b
+            self.layer_slices = layer_slices(mlp)
             self._buf: dict[int, torch.Tensor] = {}
         else:
             self.X = X
@@ -318,11 +323,8 @@ class _FunctionProblem(_Problem):
         jacobian: str,
         chunk_size: int | None,
     ) -> None:
-        self.fn = residual_fn
-        self.data = data
-        self.vfn = val_residual_fn
-        self.vdata = val_data
-        self.jac_fn = jac_fn
+        self.fn, self.data, self.jac_fn = residual_fn, data, jac_fn
+        self.vfn, self.vdata = val_residual_fn, val_data
         self.n_params = p0.numel()
         self.dtype = p0.dtype
         self.device = p0.device

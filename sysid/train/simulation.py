@@ -64,7 +64,7 @@ from sysid.models.activations import deriv_from_output as _act_deriv
 from sysid.train._runtime import _resolve, _threads
 from sysid.train.linalg import _Gram
 from sysid.train.options import LMOptions
-from sysid.train.problems import _parse_mlp, _Problem
+from sysid.train.problems import _parse_mlp, _Problem, layer_slices
 from sysid.train.result import LMResult, LMState
 
 __all__ = ["SIMULATION_LM", "Feedback", "SimulationRecord", "train_lm_simulation"]
@@ -244,13 +244,7 @@ class _SimulationProblem(_Problem):
         self.n_params = sum(self.sizes)
         self.dtype = self.params[0].dtype
         self.device = self.params[0].device
-        self.layer_slices = []
-        o = 0
-        for lin, _ in mlp:
-            w = lin.weight.numel()
-            b = lin.bias.numel() if lin.bias is not None else 0
-            self.layer_slices.append((o, o + w, o + w + b))
-            o += w + b
+        self.layer_slices = layer_slices(mlp)
         self.fb = feedback
         n_in = mlp[0][0].in_features
         if max(feedback.columns) >= n_in or min(feedback.columns) < 0:
