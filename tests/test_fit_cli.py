@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -123,3 +124,16 @@ def test_cli_bad_arguments(files, tmp_path, capsys):
     _fails(["bouc-wen", "--data", str(files / "val.csv"), "--out", str(out)], out, capsys, "column")
     _fails(["bouc-wen", "--data", str(files / "si"), "--fix", "eta=fast", "--out", str(out)], out, capsys,
            "not a number")
+
+
+def test_predict_names_a_grey_box_networks_output_as_the_residual(tmp_path):
+    """The committed grey-box NARX card models f - f_bw: predict must not label that residual as the force."""
+    card = Path(__file__).resolve().parents[1] / "reports" / "narx-utfsm_mts"
+    t = np.arange(1500) * 1e-3
+    x = 0.01 * np.sin(2 * np.pi * 2 * t)
+    pd.DataFrame({"t": t, "x": x, "v": np.gradient(x, 1e-3), "i": 0.5, "f": 0.0}).to_csv(tmp_path / "in.csv",
+                                                                                        index=False)
+    assert predict_main(["--model", str(card), "--data", str(tmp_path / "in.csv"), "--out",
+                         str(tmp_path / "p.csv")]) == 0
+    df = pd.read_csv(tmp_path / "p.csv")
+    assert "f_pred" not in df and np.isfinite(df["f_residual_pred"].iloc[10:]).all()

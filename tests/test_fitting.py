@@ -358,3 +358,15 @@ def test_bad_options(rotary, kw, msg):
     kw = {"mode": "per-current", **kw}
     with pytest.raises(FitError, match=msg):
         BoucWenFitter(**kw).fit(_one_level(rotary)[:1])
+
+
+def test_parameter_units_follow_the_command_unit():
+    """A voltage-driven damper's coefficients are per volt in parameters.json and the card, not per ampere."""
+    from sysid.identification.estimator import _model_units, in_command_unit
+    from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
+
+    assert _model_units(ClassicBoucWen)["ab"] == "N/A"
+    volt = _model_units(SpencerBoucWen, "V")
+    assert volt["c0b"] == "N s/(m V)" and volt["gamma_exp"] == "1/V" and volt["ac"] == "N/([z] V^2)"
+    assert volt["A"] == "[z]/m" and volt["k1"] == "N/m"  # the Bouc-Wen A and other units are untouched
+    assert in_command_unit("1/A", "mA") == "1/mA"

@@ -529,21 +529,23 @@ def _range_md(fitter: BoucWenFitter, rng: dict[str, Any]) -> str:
               "polynomials in particular are not constrained beyond the training currents.")
 
 
-def _param_rows(lf: LevelFit) -> list[list[Any]]:
+def _param_rows(lf: LevelFit, command_unit: str = "A") -> list[list[Any]]:
+    from sysid.identification.estimator import in_command_unit
+
     rows = []
     for p in lf.parameterisation.params:
         note = p.reason if not p.vary else p.stderr_note
-        rows.append([f"`{p.name}`", p.unit, fmt(p.value, 6), fmt(p.stderr, 3), fmt(p.stderr_ac, 3),
-                     fmt(p.min), fmt(p.max), "yes" if p.vary else "no", note])
+        rows.append([f"`{p.name}`", in_command_unit(p.unit, command_unit), fmt(p.value, 6), fmt(p.stderr, 3),
+                     fmt(p.stderr_ac, 3), fmt(p.min), fmt(p.max), "yes" if p.vary else "no", note])
     for name, (val, why) in lf.parameterisation.fixed_model.items():
         rows.append([f"`{name}`", "-", fmt(val, 6), "-", "-", "-", "-", "no", why])
     return rows
 
 
-def _model_rows(lf: LevelFit) -> list[list[Any]]:
+def _model_rows(lf: LevelFit, command_unit: str = "A") -> list[list[Any]]:
     from sysid.identification.estimator import _model_units
 
-    units = _model_units(type(lf.model))
+    units = _model_units(type(lf.model), command_unit)
     return [[f"`{k}`", units.get(k, ""), fmt(d["value"], 6), fmt(d["stderr"], 3), fmt(d["stderr_autocorr"], 3),
              "derived" if d["vary"] else "held", d["note"]] for k, d in lf.model_parameters.items()]
 
@@ -552,11 +554,13 @@ def _parameters_md(fitter: BoucWenFitter) -> str:
     head = ["parameter", "unit", "value", "stderr", "stderr (AR1)", "min", "max", "vary", "note"]
     mhead = ["parameter", "unit", "value", "stderr", "stderr (AR1)", "", "note"]
     parts = []
+    cu = getattr(fitter, "command_unit_", "A")
     for lf in fitter.fits_:
-        tag = "" if lf.current is None else f" at {lf.current:.4g} A"
-        parts.append(f"Fit parameters{tag} (value, standard error, bounds):\n\n" + md_table(head, _param_rows(lf)))
+        tag = "" if lf.current is None else f" at {lf.current:.4g} {cu}"
+        parts.append(f"Fit parameters{tag} (value, standard error, bounds):\n\n"
+                     + md_table(head, _param_rows(lf, cu)))
         parts.append(f"Simulator parameters{tag} (`parameters.json`; standard errors by the delta method):\n\n"
-                     + md_table(mhead, _model_rows(lf)))
+                     + md_table(mhead, _model_rows(lf, cu)))
         noise = lf.result.get("input_noise")
         if noise:
             sig = list(noise["sigma_v_m_s"].values())

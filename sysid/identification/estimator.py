@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -738,7 +739,8 @@ class BoucWenFitter(BaseEstimator):
         cls = MODELS[self.model]
         out: dict[str, Any] = {
             "format": FORMAT, "model_type": self.model_type, "model_class": cls.__name__, "mode": self.mode,
-            "units": _model_units(cls), "note": "SI units; 'inf' (a string) means infinity (eta: no current filter)",
+            "units": _model_units(cls, getattr(self, "command_unit_", "A")),
+            "note": "SI units; 'inf' (a string) means infinity (eta: no current filter)",
         }
         if self.mode == "joint":
             f = self.fits_[0]
@@ -811,13 +813,21 @@ def _operating_range(records: Sequence[DamperRecord]) -> dict[str, Any]:
     }
 
 
-def _model_units(cls) -> dict[str, str]:
+def in_command_unit(unit: str, command_unit: str = "A") -> str:
+    """A parameter's unit with the command's unit for the ampere (``N/A`` -> ``N/V`` for a voltage driver)."""
+    return unit if command_unit == "A" else re.sub(r"\bA\b", command_unit, unit)
+
+
+def _model_units(cls, command_unit: str = "A") -> dict[str, str]:
     if cls is ClassicBoucWen:
-        return {"aa": "N", "ab": "N/A", "ac": "N/A^2", "ad": "N/A^3", "c0a": "N s/m", "c0b": "N s/(m A)",
-                "eta": "1/s", "gamma": "1/m", "beta": "1/m", "A": "-", "n": "-"}
-    return {"aa": "N/[z]", "ab": "N/([z] A)", "ac": "N/([z] A^2)", "c0a": "N s/m", "c0b": "N s/(m A)",
-            "c1a": "N s/m", "c1b": "N s/(m A)", "k0": "N/m", "k1": "N/m", "x0": "m", "gamma": "1/(m [z]^(n-1))",
-            "gamma_exp": "1/A", "beta": "1/(m [z]^(n-1))", "beta_exp": "1/A", "A": "[z]/m", "n": "-", "eta": "1/s"}
+        units = {"aa": "N", "ab": "N/A", "ac": "N/A^2", "ad": "N/A^3", "c0a": "N s/m", "c0b": "N s/(m A)",
+                 "eta": "1/s", "gamma": "1/m", "beta": "1/m", "A": "-", "n": "-"}
+    else:
+        units = {"aa": "N/[z]", "ab": "N/([z] A)", "ac": "N/([z] A^2)", "c0a": "N s/m", "c0b": "N s/(m A)",
+                 "c1a": "N s/m", "c1b": "N s/(m A)", "k0": "N/m", "k1": "N/m", "x0": "m",
+                 "gamma": "1/(m [z]^(n-1))", "gamma_exp": "1/A", "beta": "1/(m [z]^(n-1))", "beta_exp": "1/A",
+                 "A": "[z]/m", "n": "-", "eta": "1/s"}
+    return {k: in_command_unit(v, command_unit) for k, v in units.items()}
 
 
 def _model_parameter_table(par: Parameterisation, theta: np.ndarray, cov: np.ndarray,

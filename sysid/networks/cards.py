@@ -44,13 +44,27 @@ def network_card(model: NARXRegressor, model_type: str, metrics: dict[str, Any],
         "parameters": params,
         "training": {"stop_reason": res.stop_reason, "epochs": int(res.epochs), "best_epoch": int(res.best_epoch),
                      "best_loss": float(res.best_loss), "best_val_loss": float(res.best_val_loss),
-                     "trainer": "Levenberg-Marquardt (sysid.train.lm, trainlm semantics)",
+                     "trainer": trainer_text(model),
                      "mu0": float(model.lm_options_.mu), "regularization": model.lm_options_.regularization},
         "metrics": metrics,
         **extra,
         "provenance": provenance,
     }
 
+
+
+def trainer_text(model) -> str:
+    """How the network was trained, in words: MATLAB ``trainlm`` exactly, or with the plateau stop and the
+    output-error fine-tuning where they were on."""
+    opts = model.lm_options_
+    extras = []
+    if opts.patience:
+        extras.append(f"plateau stop after {opts.patience} epochs without a {opts.tol:g} relative improvement")
+    if getattr(model, "loss", "one-step") in ("simulation", "free-run"):
+        extras.append("then output-error (free-run) fine-tuning")
+    if not extras:
+        return "Levenberg-Marquardt (sysid.train.lm, trainlm semantics)"
+    return "Levenberg-Marquardt (sysid.train.lm: trainlm, " + "; ".join(extras) + ")"
 
 
 def network_sections(model, card: dict[str, Any], figs: list[str], *, intended: str,
