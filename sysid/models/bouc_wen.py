@@ -372,6 +372,17 @@ class _DamperModel:
             raise ValueError(f"dt must be positive, got {dt}")
         return self._simulate(float(dt), x, v, i, rk_h, t0)
 
+    def _simulate(self, dt, x, v, i, rk_h, t0):
+        N = x.size
+        f, z, u = np.empty(N), np.empty(N), np.empty(N)
+        if isinstance(self, SpencerBoucWen):  # the internal displacement y is the Spencer model's extra state
+            y = np.empty(N)
+            _spencer_kernel(self.to_vector(), dt, x, v, i, 0.0, float(i[0]), rk_h, f, z, u, y)
+        else:
+            y = None
+            _classic_kernel(self.to_vector(), dt, x, v, i, 0.0, float(i[0]), rk_h, f, z, u)
+        return DamperResponse(t0 + dt * np.arange(N), f, z, u, y, x, v, i)
+
     def force(self, dt: float, x, v, i, **kw) -> np.ndarray:
         """Damper force [N] only; see :meth:`simulate`."""
         return self.simulate(dt, x, v, i, **kw).force
@@ -431,13 +442,6 @@ class ClassicBoucWen(_DamperModel):
         """Hysteretic force capacity alpha(u) z_sat [N]."""
         return self.alpha(u) * self.z_saturation()
 
-    def _simulate(self, dt, x, v, i, rk_h, t0):
-        N = x.size
-        f = np.empty(N)
-        z = np.empty(N)
-        u = np.empty(N)
-        _classic_kernel(self.to_vector(), dt, x, v, i, 0.0, float(i[0]), rk_h, f, z, u)
-        return DamperResponse(t0 + dt * np.arange(N), f, z, u, None, x, v, i)
 
 
 @dataclass
@@ -511,14 +515,6 @@ class SpencerBoucWen(_DamperModel):
             beta_exp=p[7], A=300.0, n=n, eta=np.inf,
         )
 
-    def _simulate(self, dt, x, v, i, rk_h, t0):
-        N = x.size
-        f = np.empty(N)
-        z = np.empty(N)
-        u = np.empty(N)
-        y = np.empty(N)
-        _spencer_kernel(self.to_vector(), dt, x, v, i, 0.0, float(i[0]), rk_h, f, z, u, y)
-        return DamperResponse(t0 + dt * np.arange(N), f, z, u, y, x, v, i)
 
 
 def z_saturation(A: float, beta: float, gamma: float, n: float = 1.0) -> float:
