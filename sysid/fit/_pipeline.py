@@ -65,8 +65,10 @@ def _budgets(quick: bool, *, ref_stride: str) -> tuple[list[str], list[str], lis
     bw = ["--budget", "quick"] if quick else ["--budget", "default"]
     tune = (["--trials", "3", "--epochs", "15", "--stride", "16"] if quick
             else ["--trials", "12", "--epochs", "80", "--stride", "8"])
+    # the full reference search scores each trial over 3 training seeds: one seed's early stop can hide settings
+    # whose other trainings leave the F+NS law in the loop (measured: 2 of 3 seeds of a one-seed choice did)
     ref = (["--trials", "3", "--epochs", "30", "--stride", ref_stride] if quick
-           else ["--trials", "8", "--epochs", "200", "--stride", "2"])
+           else ["--trials", "8", "--epochs", "200", "--stride", "2", "--trial-seeds", "3"])
     return bw, tune, ref, "4" if quick else "8"
 
 

@@ -33,6 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="default median; none with --objective closed-loop")
     p.add_argument("--epochs", type=int, default=200, help="LM epochs per trial (early stopping still applies)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--trial-seeds", type=int, default=1, metavar="N",
+                   help="score every trial by the mean over N training seeds (--seed, then --seed + 1000 k), so the "
+                        "chosen settings do not rest on one lucky initialisation (default 1; N times the cost)")
     p.add_argument("--final-seeds", default=None, metavar="S1,S2,...",
                    help="also retrain the best trial's settings with these seeds (OUT/model-seedS): the spread of "
                         "the chosen recipe over training seeds")
@@ -172,7 +175,7 @@ def _parent_watch(parent: int, poll: float = 0.5):
 def run(a: argparse.Namespace) -> int:
     """Run (or resume) the search, then retrain the best trial and write its card."""
     from sysid._cli import Progress
-    from sysid.search.objectives import SPACES, make_objective
+    from sysid.search.objectives import SPACES, make_objective, trial_seeds
     from sysid.search.setups import DEFAULT_TRIALS, SearchInfo
     from sysid.search.study import open_study, optimize, recover_stale_trials, storage_from_url, study_summary
 
@@ -188,6 +191,9 @@ def run(a: argparse.Namespace) -> int:
     out = Path(a.out)
     setup = _setup(a)
     fit, score, metric, source, space_key = setup.fit, setup.score, setup.metric, setup.source, setup.space
+    trial_seeds(a.seed, a.trial_seeds)  # refuse a bad count before the study opens
+    if a.trial_seeds > 1:
+        metric = f"{metric}, mean over {a.trial_seeds} training seeds per trial"
     storage, desc = storage_from_url(a.storage, out)
     name = a.study or (f"{a.kind}-closed-loop-{source}" if a.objective == "closed-loop" else f"{a.kind}-{source}")
     # the trainer's early-stopping loss is not the closed-loop score, so it must not prune by it
@@ -201,7 +207,7 @@ def run(a: argparse.Namespace) -> int:
         if n:
             print(f"marked {n} trial(s) of a killed run as failed; resuming", file=sys.stderr)
     log = (lambda s: None) if a.quiet else (lambda s: print(f"  [tune {a.kind}] {s}", file=sys.stderr, flush=True))
-    objective = make_objective(space_key, fit, score, epochs=a.epochs, seed=a.seed)
+    objective = make_objective(space_key, fit, score, epochs=a.epochs, seed=a.seed, n_seeds=a.trial_seeds)
     procs = []
     if a.jobs > 1 and not a.worker_only:
         argv = sys.argv[1:] if sys.argv and sys.argv[0].endswith(("__main__.py", "sysid-fit")) else []

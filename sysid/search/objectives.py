@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import optuna
 
+from sysid._errors import DataError
 from sysid.metrics import regression_metrics
 from sysid.models.activations import canonical
 from sysid.search.study import suggest
@@ -88,22 +89,45 @@ class _Pruning:
         return None
 
 
+#: the training seeds of a trial beyond its first are ``seed + TRIAL_SEED_STRIDE * k``: far from the small seeds
+#: a final model is retrained with (``--final-seeds``), so the spread over those stays out of the selection
+TRIAL_SEED_STRIDE = 1000
+
+
+def trial_seeds(seed: int, n: int) -> list[int]:
+    """The training seeds each trial is scored over: ``seed``, then ``seed + 1000 k`` for ``k = 1..n-1``."""
+    if int(n) < 1:
+        raise DataError(f"--trial-seeds must be at least 1, got {n}")
+    return [int(seed) + TRIAL_SEED_STRIDE * k for k in range(int(n))]
+
+
 def make_objective(kind: str, fit: Callable[..., Any], score: Callable[[Any], float], *, epochs: int,
-                   seed: int) -> Callable[[optuna.Trial], float]:
+                   seed: int, n_seeds: int = 1) -> Callable[[optuna.Trial], float]:
     """Objective: draw parameters, train with ``fit(params, callback=..., epochs=..., seed=...)``, then
     return ``score(model)`` (lower is better).
+
+    With ``n_seeds > 1`` each trial trains with every seed of :func:`trial_seeds` and returns the mean score,
+    so the search picks settings that work from any initialisation, not one lucky one (a catastrophic seed
+    dominates the mean); the per-seed scores are kept in the trial's ``seed_scores``. Only the first training
+    reports to the pruner.
     """
     space = SPACES[kind]
+    seeds = trial_seeds(seed, n_seeds)
 
     def objective(trial: optuna.Trial) -> float:
         p = suggest(trial, space)
-        cb = _Pruning(trial)
-        model = fit(p, callback=cb, epochs=epochs, seed=seed)
-        if cb.pruned:
-            raise optuna.TrialPruned(f"pruned at epoch {cb.epoch}")
-        value = float(score(model))
-        trial.set_user_attr("stop_reason", model.result_.stop_reason)
-        return value
+        values = []
+        for k, sd in enumerate(seeds):
+            cb = _Pruning(trial) if k == 0 else None
+            model = fit(p, callback=cb, epochs=epochs, seed=sd)
+            if cb is not None and cb.pruned:
+                raise optuna.TrialPruned(f"pruned at epoch {cb.epoch}")
+            values.append(float(score(model)))
+            if k == 0:
+                trial.set_user_attr("stop_reason", model.result_.stop_reason)
+        if len(seeds) > 1:
+            trial.set_user_attr("seed_scores", dict(zip(map(str, seeds), values, strict=True)))
+        return float(np.mean(values))
 
     return objective
 
