@@ -409,3 +409,34 @@ def test_bad_input_is_refused_and_study_untouched(case, data, base, tmp_path):
     assert journal.read_bytes() == before
     assert len(journal_trials(journal, "base")) == n_before == 6
     assert sorted(p.name for p in base.iterdir()) == files_before
+
+
+def test_trial_seeds_average_the_score_over_trainings():
+    """--trial-seeds N: every trial trains with seed, seed + 1000, ... and returns the mean score; one seed is the
+    plain objective (the same value, the same training)."""
+    from types import SimpleNamespace
+
+    from sysid._errors import DataError
+    from sysid.search.objectives import make_objective, trial_seeds
+
+    assert trial_seeds(3, 3) == [3, 1003, 2003]
+    with pytest.raises(DataError, match="at least 1"):
+        trial_seeds(0, 0)
+    calls = []
+
+    def fit(p, *, callback, epochs, seed):
+        calls.append((seed, callback is not None))
+        return SimpleNamespace(seed=seed, result_=SimpleNamespace(stop_reason="epochs"))
+
+    def score(model):
+        return {3: 1.0, 1003: 2.0, 2003: 6.0}[model.seed]
+
+    study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=0))
+    study.optimize(make_objective("reference", fit, score, epochs=5, seed=3, n_seeds=3), n_trials=1)
+    assert study.best_value == pytest.approx(3.0)
+    assert calls == [(3, True), (1003, False), (2003, False)]  # only the first training reports to the pruner
+    assert study.best_trial.user_attrs["seed_scores"] == {"3": 1.0, "1003": 2.0, "2003": 6.0}
+    calls.clear()
+    one = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=0))
+    one.optimize(make_objective("reference", fit, score, epochs=5, seed=3), n_trials=1)
+    assert one.best_value == 1.0 and calls == [(3, True)] and "seed_scores" not in one.best_trial.user_attrs
