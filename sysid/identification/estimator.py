@@ -639,6 +639,9 @@ class BoucWenFitter(BaseEstimator):
             c = noise["correction"]
             cov_theta = c.total_covariance(unc.cov) * np.outer(dth, dth)
             cov_theta_ac = c.total_covariance(unc.cov_ac) * np.outer(dth, dth)
+            # the card's correlations describe the covariance its standard errors come from (the total one), so
+            # that draws from (stderr_autocorr, correlation_matrix) reproduce the delta-method errors
+            unc.corr = _correlation(c.total_covariance(unc.cov_ac), unc.corr)
         for k, p in enumerate(free):
             p.value = float(theta[k])
             sd = math.sqrt(cov_theta[k, k]) if np.isfinite(cov_theta[k, k]) and cov_theta[k, k] >= 0 else None
@@ -828,6 +831,14 @@ def _model_units(cls, command_unit: str = "A") -> dict[str, str]:
                  "gamma": "1/(m [z]^(n-1))", "gamma_exp": "1/A", "beta": "1/(m [z]^(n-1))", "beta_exp": "1/A",
                  "A": "[z]/m", "n": "-", "eta": "1/s"}
     return {k: in_command_unit(v, command_unit) for k, v in units.items()}
+
+
+def _correlation(cov: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Correlation matrix of ``cov``; entries without a finite positive variance keep ``fallback``'s."""
+    sd = np.sqrt(np.where(np.isfinite(np.diag(cov)) & (np.diag(cov) > 0), np.diag(cov), np.nan))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(sd, sd)
+    return np.where(np.isfinite(corr), corr, fallback)
 
 
 def _model_parameter_table(par: Parameterisation, theta: np.ndarray, cov: np.ndarray,
