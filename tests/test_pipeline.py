@@ -45,8 +45,9 @@ def _criteria(quick_reports):
 
 
 def test_quick_closed_loop_acceptance_sweep(quick_reports):
-    """Issue 6 acceptance on the --quick run, sweep criteria: NN-MRC with this repository's networks has a
-    frequency-response peak x5 at most 0.95 of the optimal viscous damper's and below the best passive-on peak."""
+    """The acceptance on the --quick run, sweep criteria (docs/method.md section 7): NN-MRC with this repository's
+    networks has a frequency-response peak x5 at most 0.95 of the optimal viscous damper's and below the best
+    passive-on peak."""
     res, crit = _criteria(quick_reports)
     assert len(crit) == 6  # x5 harmonic and sweep (4), random x5 RMS, a5; the robustness two need --robustness
     sweep = {n: c for n, c in crit.items() if n.startswith("sweep peak x5")}
