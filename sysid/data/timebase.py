@@ -5,12 +5,15 @@ Rules (:func:`time_base`), with ``q_k`` the printed resolution of the k-th time 
 
 1. No time column: ``t_k = k / sample_rate`` (or ``k * dt``); without either it is an error.
 2. A time column and ``sample_rate``: the stamps must agree with ``t0 + k / sample_rate`` to within their
-   rounding, ``|t_k - t0 - k / fs| <= q_k / 2`` for the best offset ``t0``; the time is then rebuilt from the
-   rate. A disagreement is an error naming the row.
+   rounding, ``|t_k - t0 - k / fs| <= q_k / 2`` for one offset ``t0`` (the intervals the stamps allow must
+   intersect; stamps printed with significant digits round finer early in a record than late, and the fine ones
+   pin ``t0``); the time is then rebuilt from the rate. A disagreement is an error naming the first row that no
+   offset reconciles with the rows before it.
 3. A time column alone, uniform to :data:`sysid.data.record.UNIFORM_RTOL`: kept as it is.
 4. A time column alone whose steps scatter only by print rounding (4 decimals at 3004.8 Hz give steps of 0.0003
-   and 0.0004 s): the step is estimated by a least-squares line through the stamps (the median step would be
-   0.0003 s there: a third of the steps are 0.0004 s), every step must lie within the rounding of it,
+   and 0.0004 s): the step is estimated by a least-squares line through the stamps, each weighted by ``1 / q_k**2``
+   (the median step would be 0.0003 s there: a third of the steps are 0.0004 s), every step must lie within the
+   rounding of it,
    ``|dt_k - dt| <= (q_k + q_(k-1)) / 2``, and every stamp within ``q_k`` of the line (half for its rounding,
    half for the fitted line's own error); the time is rebuilt on that line and the estimated rate recorded.
    A one-sample gap moves a step by ``dt``, more than the rounding whenever ``q <= dt / 2``; coarser stamps
@@ -125,12 +128,14 @@ def time_base(
     if sample_rate is not None:
         line = k / sample_rate
         r = t - line
-        t0 = 0.5 * (r.max() + r.min())  # the offset that minimises the largest deviation
-        dev = np.abs(r - t0) - 0.5 * q
-        if (dev > slack).any():
-            # the row named: the first whose stamp leaves the rate's grid started at the first stamp
-            off0 = np.abs(r - r[0]) - 0.5 * (q + q[0]) > slack
-            j = int(np.flatnonzero(off0)[0]) if off0.any() else int(np.argmax(dev))
+        # every stamp says its true value lies within +-q_k/2 of it: the offsets t0 that all stamps allow are the
+        # intersection of the intervals [r_k - q_k/2, r_k + q_k/2] (fine stamps pin t0 even where coarse ones,
+        # printed with significant digits late in a record, are loose)
+        half = 0.5 * q + slack
+        lo_run = np.maximum.accumulate(r - half)
+        hi_run = np.minimum.accumulate(r + half)
+        if lo_run[-1] > hi_run[-1]:
+            j = int(np.flatnonzero(lo_run > hi_run)[0])  # the first row no single offset reconciles with the rest
             raise DataError(
                 f"{source}: the file's time disagrees with sample_rate = {sample_rate:.9g} Hz: at row "
                 f"{j + row_offset} it says t = {raw[j]:.9g} (file units) where the rate gives "
@@ -138,27 +143,28 @@ def time_base(
                 f"({q[j] / scale:.3g}) explains; the time column steps like {_ls_rate(t):.9g} Hz. Fix the rate, "
                 f"drop --sample-rate to use the file's time, or ignore the stamps with {_FIX}"
             )
+        t0 = 0.5 * (lo_run[-1] + hi_run[-1])
         t0 = _snap(t0, t[0], q[0], slack)
         return t0 + line, {"time": "sample_rate", "fs": float(sample_rate),
                            "time_quantum": float(q.max()), "time_max_dev": float(np.max(np.abs(r - t0)))}
     d = np.diff(t)
     if (d <= 0).any():
         return t, {"time": "file"}  # not increasing: validate_arrays names the row
-    step = _ls_step(t)
     if q.max() <= 0:
         return t, {"time": "file"}  # unrounded stamps that are not uniform: a real defect, validate_arrays
-    if q.max() > 0.5 * step:
+    if q.max() > 0.5 * _ls_step(t):
+        step = _ls_step(t)
         raise DataError(
             f"{source}: column 't' is printed to {q.max():.3g} s, too coarse for its step of about {step:.3g} s "
             f"({1 / step:.6g} Hz): rounding and missing samples cannot be told apart; write the time with more "
             f"decimals or give the sample rate (sample_rate=HZ / --sample-rate HZ)"
         )
+    intercept, step = _ls_line(t, q)
     qstep = 0.5 * (q[1:] + q[:-1])
     bad = np.abs(d - step) - qstep > slack
-    intercept = float(t.mean() - step * k.mean())
     res = np.abs(t - (intercept + step * k))
     if bad.any():
-        j = int(np.flatnonzero(bad)[0])
+        j = int(np.argmax(np.abs(d - step) - qstep))  # the largest misstep: a gap biases the line a little
         raise DataError(
             f"{source}: column 't' is not uniformly sampled: a gap or jump at row {j + 1 + row_offset}, a step of "
             f"{d[j]:.6g} s where the record steps {step:.6g} s ({1 / step:.6g} Hz) and the stamps' rounding "
@@ -183,6 +189,25 @@ def _ls_step(t: np.ndarray) -> float:
     k = np.arange(t.size, dtype=np.float64)
     kc = k - k.mean()
     return float(np.dot(kc, t - t.mean()) / np.dot(kc, kc))
+
+
+def _ls_line(t: np.ndarray, q: np.ndarray) -> tuple[float, float]:
+    """Intercept [s] and step [s per sample] of the line through the stamps, each weighted by its rounding.
+
+    Weights ``1 / q_k**2``: stamps printed with significant digits round coarser as t grows (5 digits: 1e-7 s near
+    0.001 s, 1e-3 s near 10 s), and an unweighted line would let the coarse late stamps move it by more than the
+    fine early ones allow.
+    """
+    k = np.arange(t.size, dtype=np.float64)
+    if (q == q[0]).all():  # fixed decimals: equal weights, the plain least-squares line
+        step = _ls_step(t)
+        return float(t.mean() - step * k.mean()), step
+    w = 1.0 / np.maximum(q, q.max() * 1e-12) ** 2
+    w = w / w.sum()
+    km, tm = float(np.dot(w, k)), float(np.dot(w, t))
+    kc = k - km
+    step = float(np.dot(w * kc, t - tm) / np.dot(w * kc, kc))
+    return tm - step * km, step
 
 
 def _ls_rate(t: np.ndarray) -> float:
