@@ -45,7 +45,7 @@ from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 __all__ = ["CardCovariance", "DriftFactors", "card_covariance", "draw_drift", "drift_plant"]
 
 _CLASSES = {"ClassicBoucWen": ClassicBoucWen, "SpencerBoucWen": SpencerBoucWen}
-_NODE = re.compile(r"^(Fy|c0|c1)@(.+)A$")
+_NODE = re.compile(r"^(Fy|c0|c1)@([-+0-9.eE]+)(m?[AV])$")  # the node and the command's unit
 
 
 def _num(v: Any) -> float:
@@ -71,8 +71,8 @@ def _nodes(names: list[str], prefix: str, lo_hi: tuple[float, float] | None, src
     cheb = chebyshev_nodes(lo, hi, len(labels) - 1)
     if all(f"{u:.4g}" == s for u, s in zip(cheb, labels, strict=True)):
         return cheb
-    raise DataError(f"{src}: the {prefix} node parameters ({', '.join(f'{prefix}@{s}A' for s in labels)}) are not the "
-                    f"Chebyshev-Lobatto nodes of [{lo:g}, {hi:g}] A that the fitter uses; refit the card with "
+    raise DataError(f"{src}: the {prefix} node parameters ({', '.join(f'{prefix}@{s}' for s in labels)}) are not the "
+                    f"Chebyshev-Lobatto nodes of [{lo:g}, {hi:g}] that the fitter uses; refit the card with "
                     f"`python -m sysid.fit bouc-wen`")
 
 

@@ -153,7 +153,10 @@ def common_rate(train: Sequence[Any], val: Sequence[Any], resample: str | None) 
 
 
 def _damper_series(records: Sequence[Any], grey: Any | None) -> list[dict[str, Any]]:
-    """Damper records as series dicts (``x, v, f, i``, ``f_bw`` with a grey-box model, ``name``, ``dt``)."""
+    """Damper records as series dicts (``x, v, f, i``, ``f_bw`` with a grey-box model, ``name``, ``dt``,
+    ``command_unit``)."""
+    from sysid.data.command import command_label
+
     out = []
     for r in records:
         d: dict[str, Any] = {k: np.asarray(getattr(r, k), dtype=float) for k in DAMPER_FIELDS}
@@ -162,6 +165,7 @@ def _damper_series(records: Sequence[Any], grey: Any | None) -> list[dict[str, A
         if r.valid is not None and not np.all(r.valid):
             d["valid"] = np.asarray(r.valid, dtype=bool)
         d["name"], d["dt"] = r.name, float(r.dt)
+        d["command_unit"] = command_label([r])[1]
         out.append(d)
     return out
 
@@ -233,7 +237,7 @@ def run_narx(a: argparse.Namespace) -> int:
     if getattr(a, "grey_box", None):
         from sysid.artefacts import load_bouc_wen
 
-        grey = (load_bouc_wen(a.grey_box), f"in `{a.grey_box}`")
+        grey = (load_bouc_wen(a.grey_box), str(a.grey_box))  # the model and its folder
         if output != "f":
             raise DataError(f"--grey-box adds a Bouc-Wen force model: the output must be f, not {output!r}")
     series = getattr(a, "_series", None)
@@ -258,7 +262,8 @@ def run_narx(a: argparse.Namespace) -> int:
     if patience is not None or tol is not None:  # given explicitly: both stages
         sim_lm = sim_lm.replace(patience=(sim_lm.patience if patience is None else patience) or None,
                                 tol=sim_lm.tol if tol is None else tol)
-    units = {"x": "m", "v": "m/s", "f": "N", "i": "A", "f_bw": "N"} if train and "dt" in train[0] else None
+    units = ({"x": "m", "v": "m/s", "f": "N", "i": train[0].get("command_unit", "A"), "f_bw": "N"}
+             if train and "dt" in train[0] else None)
     if units:
         units = {k: u for k, u in units.items() if k in {*inputs, output}}
     search = getattr(a, "_search", None)
@@ -271,4 +276,6 @@ def run_narx(a: argparse.Namespace) -> int:
                       net=net, grey_box=grey, compare=getattr(a, "compare", None), source=source, notes=notes,
                       search=search, early_stop="block" if damper else "end")
     _print_metrics(a.out, card["metrics"])
+    for w in (card.get("early_stopping") or {}).get("warnings", []):
+        print(f"warning: {w}")
     return 0

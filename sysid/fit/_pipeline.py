@@ -46,6 +46,7 @@ from sysid._cli import add_frame_option
 from sysid._errors import DataError
 from sysid._io import file_sha256, read_json, write_json, write_text
 from sysid.data.options import add_data_options
+from sysid.fit._bouc_wen import add_fit_options, fit_argv
 
 
 @dataclass
@@ -125,7 +126,7 @@ def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
 
 
 def damper_stages(out: Path, quick: bool, seed: int, data_argv: list[str], files: list[str], *, model: str,
-                  frame: str, fs: float, validated: bool) -> list[Stage]:
+                  frame: str, fs: float, validated: bool, fit_argv: list[str] | None = None) -> list[Stage]:
     """The main job on a user's own damper records: fit, inverse network, reference network, closed loop.
 
     Parameters
@@ -148,6 +149,8 @@ def damper_stages(out: Path, quick: bool, seed: int, data_argv: list[str], files
     validated : bool
         Whether independent ``--validate`` records exist (then the inverse network is chosen by a closed-loop
         search; else one network is trained with the paper's lags and checked in the loop).
+    fit_argv : list of str, optional
+        Options of the Bouc-Wen fit (``--input-noise none``, ``--fix k0=0``, ...), passed to the fit stage.
     """
     s = str(seed)
     bw = out / "bouc-wen"
@@ -162,6 +165,7 @@ def damper_stages(out: Path, quick: bool, seed: int, data_argv: list[str], files
         inverse_model = out / "inverse"
     return [
         Stage("bouc-wen", "fit", ["bouc-wen", *data_argv, "--model", model, "--mode", "joint", *bw_budget,
+                                  *(fit_argv or []),
                                   "--seed", s, "--quiet", "--out", str(bw)], files=files),
         Stage("inverse", "fit", [*inverse, "--seed", s, "--quiet", "--out", str(out / "inverse")],
               needs=["bouc-wen"], files=files),
@@ -218,6 +222,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--model", choices=("classic", "spencer"), default="spencer",
                    help="Bouc-Wen model to identify (default spencer, the richer model for real dampers)")
     add_frame_option(g, "the structure", default="scaled")
+    fit = p.add_argument_group("the Bouc-Wen fit of your records (as in `bouc-wen`; the fit is always joint mode, "
+                               "since the closed loop needs the current dependence, and --quick sets its budget)")
+    add_fit_options(g, fit, fit)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stage", default=None, help="run only this stage (and what it needs)")
     p.add_argument("--force", action="store_true", help="recompute even when the content key is unchanged")
@@ -238,6 +245,9 @@ def _plan(a: argparse.Namespace) -> tuple[list[Stage], Path]:
             if getattr(a, attr, None):
                 raise DataError(f"{flag} needs --data: give your damper's records with --data PATH... (or drop "
                                 f"{flag} to run the bundled campaigns)")
+        if fit_argv(a):
+            raise DataError(f"{fit_argv(a)[0]} needs --data: the bundled campaigns' fits are fixed (run "
+                            "`python -m sysid.fit bouc-wen --dataset NAME ...` to fit one your way)")
         return stages(Path(a.out or "reports"), a.quick, a.seed), Path(a.out or "reports")
     if a.out is None:
         raise DataError("with --data, give the output folder: --out DIR (reports/ holds the bundled campaigns)")
@@ -259,7 +269,7 @@ def _plan(a: argparse.Namespace) -> tuple[list[Stage], Path]:
     files = [str(f) for f in expand_paths(list(a.data) + list(a.validate or []))]
     out = Path(a.out)
     return damper_stages(out, a.quick, a.seed, argv, files, model=a.model, frame=a.frame, fs=fs,
-                         validated=bool(val)), out
+                         validated=bool(val), fit_argv=fit_argv(a)), out
 
 
 def _run_stage(st: Stage) -> int:

@@ -61,12 +61,17 @@ def _fit_block(lf: LevelFit) -> dict[str, Any]:
     return res
 
 
+def _cu(fitter: BoucWenFitter) -> str:
+    """The unit of the fit's command (``'A'``, or ``'V'`` for a voltage driver)."""
+    return getattr(fitter, "command_unit_", "A")
+
+
 def _flat_parameters(fitter: BoucWenFitter, which: str = "parameters") -> dict[str, dict[str, Any]]:
     """Every level's ``parameters`` (the fitted ones, plus the simulator's fixed ones) or ``model_parameters``
     in one table, a level's names tagged with its current (``alpha[0.5A]``) in a per-current fit."""
     out: dict[str, dict[str, Any]] = {}
     for lf in fitter.fits_:
-        tag = "" if lf.current is None else f"[{lf.current:.4g}A]"
+        tag = "" if lf.current is None else f"[{lf.current:.4g}{_cu(fitter)}]"
         for name, d in getattr(lf, which).items():
             out[name + tag] = d
         if which != "parameters":
@@ -342,7 +347,7 @@ def build_card(out_dir: str | Path, fitter: BoucWenFitter, train: Sequence[Dampe
         return [r for r in rr if "skipped" not in r]
 
     metrics = {s: aggregate(ok(rr)) for s, rr in rows.items()}
-    factors = {s: by_factor(ok(rr)) for s, rr in rows.items() if ok(rr)}
+    factors = {s: by_factor(ok(rr), command_unit=_cu(fitter)) for s, rr in rows.items() if ok(rr)}
 
     # ---- figures
     figs = {}
@@ -375,7 +380,8 @@ def build_card(out_dir: str | Path, fitter: BoucWenFitter, train: Sequence[Dampe
         "estimator": {k: v for k, v in fitter.get_params().items()},
         "parameters": _flat_parameters(fitter),
         "model_parameters": _flat_parameters(fitter, "model_parameters"),
-        "fit": {("joint" if lf.current is None else f"{lf.current:.4g} A"): _fit_block(lf) for lf in fitter.fits_},
+        "fit": {("joint" if lf.current is None else f"{lf.current:.4g} {cunit}"): _fit_block(lf)
+                for lf in fitter.fits_},
         "identifiability": {
             "fixed": {k: v["note"] for k, v in _flat_parameters(fitter).items() if not v["vary"]},
             "warnings": [w for lf in fitter.fits_ for w in lf.result["warnings"]],
@@ -513,11 +519,28 @@ def _details_md(fitter: BoucWenFitter) -> str:
 
 def _range_md(fitter: BoucWenFitter, rng: dict[str, Any]) -> str:
     fr = rng["frequency"]
+
+    def span(key: str, scale: float = 1.0, unit: str = "") -> str:
+        lo, hi = rng[key]
+        return f"{scale * lo:.3g} - {scale * hi:.3g} {unit}".rstrip()
+
+    if rng.get("periodic_records", rng["records"]) == rng["records"]:  # harmonic tests: amplitude and frequency
+        motion = [["amplitude", span("amplitude", 1e3, "mm")], ["frequency", span("frequency", 1, "Hz")],
+                  ["peak velocity", span("velocity_peak", 1, "m/s")]]
+    else:  # random or transient motion: stroke and velocity statistics and the band of the velocity's power
+        n_per = rng["periodic_records"]
+        motion = [["stroke (half peak-to-peak)", span("stroke_peak", 1e3, "mm")],
+                  ["stroke RMS", span("stroke_rms", 1e3, "mm")],
+                  ["frequency", (f"{n_per} periodic record(s) at {fr[0]:.3g} - {fr[1]:.3g} Hz; " if fr else
+                                 "no periodic record; ")
+                   + f"90% of the velocity power in {span('velocity_band', 1, 'Hz')} (median "
+                     f"{span('velocity_median_frequency', 1, 'Hz')})"],
+                  ["peak velocity", span("velocity_peak", 1, "m/s")],
+                  ["RMS velocity", span("velocity_rms", 1, "m/s")]]
     rows = [
-        ["amplitude", f"{1e3 * rng['amplitude'][0]:.3g} - {1e3 * rng['amplitude'][1]:.3g} mm"],
-        ["frequency", f"{fr[0]:.3g} - {fr[1]:.3g} Hz" if fr else "non-periodic"],
-        ["peak velocity", f"{rng['velocity_peak'][0]:.3g} - {rng['velocity_peak'][1]:.3g} m/s"],
-        ["current", f"{rng['current'][0]:.3g} - {rng['current'][1]:.3g} A"],
+        *motion,
+        ["current" if _cu(fitter) in ("A", "mA") else "voltage",
+         f"{rng['current'][0]:.3g} - {rng['current'][1]:.3g} {_cu(fitter)}"],
         ["peak force", f"{rng['force_peak']:.4g} N"],
         ["sample interval", ", ".join(f"{1e3 * d:g} ms" for d in rng["dt"])],
         ["records", f"{rng['records']} ({rng['variable_current_records']} with variable current)"],
@@ -564,19 +587,29 @@ def _parameters_md(fitter: BoucWenFitter) -> str:
         noise = lf.result.get("input_noise")
         if noise:
             sig = list(noise["sigma_v_m_s"].values())
-            parts.append(f"Velocity noise (errors in variables): estimated {1e3 * min(sig):.3g}-{1e3 * max(sig):.3g} "
-                         f"mm/s on the measured velocity of {len(sig)} records. Output error treats the velocity as "
-                         "exact, which biases the estimate and hides part of its scatter; the values above are "
-                         f"corrected by simulation-extrapolation ({noise['n_pairs']} antithetic noise pairs) and "
-                         "their standard errors include the input-noise and Monte Carlo terms (card.json keeps the "
-                         "residual-only one as `stderr_output`). `--input-noise none` turns this off.")
+            head_txt = (f"Velocity noise (errors in variables): estimated {1e3 * min(sig):.3g}-{1e3 * max(sig):.3g} "
+                        f"mm/s on the measured velocity of {len(sig)} records. Output error treats the velocity as "
+                        "exact, which biases the estimate and hides part of its scatter; ")
+            held = noise.get("held_at_bound") or []
+            held_txt = (f" Parameters the fit left at a bound ({', '.join(f'`{n}`' for n in held)}) are not "
+                        "corrected (the bias of a constrained estimate is not extrapolated)." if held else "")
+            if noise.get("applied", True):
+                parts.append(head_txt + "the values above are "
+                             f"corrected by simulation-extrapolation ({noise['n_pairs']} antithetic noise pairs) and "
+                             "their standard errors include the input-noise and Monte Carlo terms (card.json keeps "
+                             "the residual-only one as `stderr_output`)." + held_txt
+                             + " `--input-noise none` turns this off.")
+            else:
+                parts.append(head_txt + "the simulation-extrapolation correction was computed but **not applied**: "
+                             f"{noise['reason']}. The values and standard errors above are the uncorrected ones "
+                             "(they may be biased by the velocity noise and their standard errors too small).")
     return "\n\n".join(parts)
 
 
 def _ident_md(fitter: BoucWenFitter) -> str:
     parts = []
     for lf in fitter.fits_:
-        tag = "Joint fit" if lf.current is None else f"{lf.current:.4g} A"
+        tag = "Joint fit" if lf.current is None else f"{lf.current:.4g} {_cu(fitter)}"
         strong = lf.uncertainty.strongest(k=8, threshold=0.5)
         fixed = [f"`{p.name}`: {p.reason}" for p in lf.parameterisation.params if not p.vary]
         fixed += [f"`{k}`: {why}" for k, (_, why) in lf.parameterisation.fixed_model.items()]
@@ -603,7 +636,7 @@ def _stats_md(fitter: BoucWenFitter) -> str:
         g = r["global"]
         gl = ("skipped" if g.get("skipped") else
               f"{g['nit']} gen. x {g['population_size']}, {g['seconds']:.0f} s; refinement from the {g['start']}")
-        rows.append(["joint" if lf.current is None else f"{lf.current:.4g} A", r["n_samples"], r["n_free"],
+        rows.append(["joint" if lf.current is None else f"{lf.current:.4g} {_cu(fitter)}", r["n_samples"], r["n_free"],
                      r["start_cost"], gl, r["refinement_start_cost"], r["cost"], r["nfev"], r["njev"],
                      r["simulations"], r["optimality"], r["condition_number"], f"{r['seconds']:.1f}",
                      ("converged: " if r["success"] else "NOT converged: ") + r["message"]])

@@ -22,6 +22,7 @@ import math
 import os
 import re
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -33,6 +34,7 @@ from sklearn.base import BaseEstimator
 from sysid._errors import DataError, FitError
 from sysid._io import read_json, write_json
 from sysid.data import DamperRecord
+from sysid.data.command import command_label
 from sysid.identification.initial import starting_values
 from sysid.identification.objective import OutputError, make_segments
 from sysid.identification.optimize import global_search, local_refine
@@ -42,7 +44,7 @@ from sysid.identification.parameterisation import (
     from_normal_form,
     normal_form,
 )
-from sysid.identification.uncertainty import Uncertainty, covariance
+from sysid.identification.uncertainty import IdentifiabilityWarning, Uncertainty, covariance
 from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 
 __all__ = ["BUDGETS", "BoucWenFitter", "LevelFit", "PerCurrentModel", "load_model", "predict_frame"]
@@ -495,13 +497,12 @@ class BoucWenFitter(BaseEstimator):
             for u in sorted(groups):
                 nodes = {k: np.array([u]) for k in (("alpha", "c0", "c1") if self.model == "spencer"
                                                     else ("alpha", "c0"))}
-                fits.append(self._fit_one(cls, groups[u], nodes, False, u, budget, f"{u:.4g} A: "))
+                fits.append(self._fit_one(cls, groups[u], nodes, False, u, budget,
+                                          f"{u:.4g} {command_label(records)[1]}: "))
         self.fits_ = fits
         self.excluded_ = excluded
         self.train_records_ = [r.name for r in records if r.name not in excluded]
         self.train_range_ = _operating_range([r for r in records if r.name not in excluded])
-        from sysid.data.command import command_label
-
         self.command_unit_ = command_label(records)[1]
         self.converged_ = all(f.result["success"] for f in fits)
         if self.mode == "joint":
@@ -525,15 +526,17 @@ class BoucWenFitter(BaseEstimator):
     def _problem(self, cls, records, nodes, eta_free, current) -> Problem:
         """Starting values, parameterisation, bounds and the full-record objective of one fit."""
         init = starting_values(records, nodes["alpha"], nodes["c0"])
+        cu = command_label(records)[1]
         if cls is ClassicBoucWen:
             par = Parameterisation.classic(init, alpha_nodes=nodes["alpha"], c0_nodes=nodes["c0"],
                                            form=self.parameterisation, eta_free=eta_free, fixed=self.fixed,
-                                           free=tuple(self.free))
+                                           free=tuple(self.free), command_unit=cu)
         else:
             shape = self.shape_current if current is None else "constant"
             par = Parameterisation.spencer(init, alpha_nodes=nodes["alpha"], c0_nodes=nodes["c0"],
                                            c1_nodes=nodes["c1"], shape_current=shape, eta_free=eta_free,
-                                           form=self.parameterisation, fixed=self.fixed, free=tuple(self.free))
+                                           form=self.parameterisation, fixed=self.fixed, free=tuple(self.free),
+                                           command_unit=cu)
         if current is not None:
             for p in par.params:
                 if p.name == "e" and not p.reason.startswith("fixed by"):
@@ -564,17 +567,18 @@ class BoucWenFitter(BaseEstimator):
         if self.model == "spencer":
             deg["c1"] = self.c1_degree
         levels = np.unique(np.round(np.concatenate([r.i for r in records]) / LEVEL_TOL) * LEVEL_TOL)
+        cu = command_label(records)[1]
         need = max(deg.values()) + 1
         if levels.size < 2:
             raise FitError(
-                f"joint mode fits the current dependence, but every record is at {levels[0]:.4g} A; add records "
+                f"joint mode fits the current dependence, but every record is at {levels[0]:.4g} {cu}; add records "
                 f"at {need - 1} or more other currents, or use mode='per-current'")
         if levels.size < need:
             which = ", ".join(f"{k}(u) degree {d}" for k, d in deg.items() if d + 1 > levels.size)
             raise FitError(
                 f"too few current levels to identify the current dependence: {which} needs at least "
                 f"{need} distinct currents but the records have {levels.size} "
-                f"({', '.join(f'{u:.4g}' for u in levels)} A); add records at "
+                f"({', '.join(f'{u:.4g}' for u in levels)} {cu}); add records at "
                 f"{need - levels.size} more current level(s), lower the degree (alpha_degree=...), or use "
                 "mode='per-current'")
         lo, hi = float(levels[0]), float(levels[-1])
@@ -628,8 +632,17 @@ class BoucWenFitter(BaseEstimator):
         unc = covariance(loc.jac, loc.residuals, obj_l.group_slices(), [p.name for p in free], loc.x, lo, hi)
         xi_hat = loc.x
         noise = self._input_noise(records, pb, xi_hat, lo, hi, label)
+        noise_refused = None
         if noise is not None:  # errors in variables: corrected estimate, total covariance (input noise included)
-            xi_hat = np.clip(noise["correction"].corrected(loc.x), lo, hi)
+            xi_hat, verdict = _screen_correction(pb, loc.x, noise["correction"], [p.name for p in free])
+            noise.update(verdict)
+            if not verdict["applied"]:
+                noise_refused = {k: v for k, v in noise.items() if k != "correction"}
+                self._say(f"{label}velocity-noise correction not applied: {verdict['reason']}")
+                warnings.warn(f"{label}the velocity-noise (SIMEX) correction was not applied: {verdict['reason']}; "
+                              "the estimate and its standard errors are the uncorrected ones", IdentifiabilityWarning,
+                              stacklevel=2)
+                noise = None
         theta = par.from_xi(xi_hat)
         dth = par.dtheta_dxi(theta)
         cov_theta = unc.cov * np.outer(dth, dth)
@@ -665,6 +678,8 @@ class BoucWenFitter(BaseEstimator):
         }
         if noise is not None:
             result["input_noise"] = {k: v for k, v in noise.items() if k != "correction"}
+        elif noise_refused is not None:
+            result["input_noise"] = noise_refused
         self._say(f"{label}converged: cost {loc.cost:.6g} after {loc.nfev} evaluations ({loc.message})"
                   if loc.success else f"{label}NOT converged: cost {loc.cost:.6g} ({loc.message})")
         return LevelFit(current, par, model, unc, model_pars, result, [r.name for r in records])
@@ -795,19 +810,78 @@ class BoucWenFitter(BaseEstimator):
         return est
 
 
+def _screen_correction(pb: Problem, x: np.ndarray, corr, names: list[str]) -> tuple[np.ndarray, dict[str, Any]]:
+    """The SIMEX-corrected estimate if it is a usable model, else the uncorrected one, and what was done.
+
+    A parameter the refinement left at a bound is not extrapolated (the bias of a constrained estimate is not
+    the unconstrained one's); the correction of the others is kept only if it is finite, stays inside the
+    bounds and the corrected model simulates the training records to a finite cost.
+    """
+    lo, hi = pb.lo, pb.hi
+    span = np.where(np.isfinite(hi - lo), hi - lo, np.maximum(1.0, np.abs(x)))
+    at_bound = (x - lo <= 1e-6 * span) | (hi - x <= 1e-6 * span)
+    held = [n for n, b in zip(names, at_bound, strict=True) if b]
+    bias = np.where(at_bound, 0.0, corr.bias)
+    out: dict[str, Any] = {"applied": False, "held_at_bound": held}
+    if not np.isfinite(bias).all() or not np.isfinite(corr.cov_input).all():
+        bad = [n for n, b in zip(names, np.isfinite(bias), strict=True) if not b]
+        out["reason"] = ("the noisy-velocity refits are not finite" + (f" ({', '.join(bad)})" if bad else "")
+                         + ": the model cannot be simulated with the velocity noise added")
+        return x, out
+    xc = x - bias
+    off = [n for n, v, a, b in zip(names, xc, lo, hi, strict=True) if not a <= v <= b]
+    if off:
+        out["reason"] = f"the corrected {', '.join(off)} would leave the bounds of the fit"
+        return x, out
+    cost0 = float(pb.objective.cost(pb.vectors(x[None, :]))[0])
+    cost = float(pb.objective.cost(pb.vectors(xc[None, :]))[0])
+    if not np.isfinite(cost):
+        out["reason"] = "the corrected model does not simulate the training records to a finite force"
+        return x, out
+    keep = ~at_bound
+    corr.bias = bias
+    corr.cov_input = corr.cov_input * np.outer(keep, keep)
+    corr.cov_mc = corr.cov_mc * np.outer(keep, keep)
+    out.update(applied=True, cost_uncorrected=cost0, cost_corrected=cost)
+    return xc, out
+
+
 def _record_nrmse(obj: OutputError, r: np.ndarray) -> dict[str, float]:
     return {s.name: float(np.linalg.norm(r[g])) for s, g in zip(obj.segments, obj.group_slices(), strict=True)}
 
 
+def _spectral_band(r: DamperRecord, shares: tuple[float, ...] = (0.05, 0.5, 0.95)) -> list[float]:
+    """Frequencies [Hz] below which the given shares of the record's velocity power lie."""
+    v = np.asarray(r.v, dtype=float) - float(np.mean(r.v))
+    p = np.abs(np.fft.rfft(v)) ** 2
+    f = np.fft.rfftfreq(v.size, r.dt)
+    c = np.cumsum(p[1:])
+    if c.size == 0 or c[-1] <= 0:
+        return [float("nan")] * len(shares)
+    return [float(f[1:][min(int(np.searchsorted(c, s * c[-1])), c.size - 1)]) for s in shares]
+
+
 def _operating_range(records: Sequence[DamperRecord]) -> dict[str, Any]:
-    amps = [record_factors(r)["amplitude"] for r in records]
-    frs = [record_factors(r)["frequency"] for r in records]
-    frs = [f for f in frs if f is not None]
+    """What the training records span: stroke, velocity, force, frequency content, command (the card's
+    ``operating_range``; a model is trusted inside it)."""
+    facs = [record_factors(r) for r in records]
+    amps = [f["amplitude"] for f in facs]
+    frs = [f["frequency"] for f in facs if f["frequency"] is not None]
     vp = [float(np.abs(r.v).max()) for r in records]
+    stroke = [float(0.5 * np.ptp(r.x)) for r in records]
+    x_rms = [float(np.std(r.x)) for r in records]
+    v_rms = [float(np.sqrt(np.mean(np.square(r.v)))) for r in records]
+    bands = np.array([_spectral_band(r) for r in records])
     return {
         "amplitude": [float(min(amps)), float(max(amps))],
         "frequency": [float(min(frs)), float(max(frs))] if frs else None,
+        "periodic_records": len(frs),
+        "stroke_peak": [min(stroke), max(stroke)],
+        "stroke_rms": [min(x_rms), max(x_rms)],
         "velocity_peak": [float(min(vp)), float(max(vp))],
+        "velocity_rms": [min(v_rms), max(v_rms)],
+        "velocity_band": [float(np.nanmin(bands[:, 0])), float(np.nanmax(bands[:, 2]))],
+        "velocity_median_frequency": [float(np.nanmin(bands[:, 1])), float(np.nanmax(bands[:, 1]))],
         "force_peak": float(max(np.abs(r.f).max() for r in records)),
         "current": [float(min(r.i.min() for r in records)), float(max(r.i.max() for r in records))],
         "dt": sorted({round(r.dt, 9) for r in records}),

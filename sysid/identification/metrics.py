@@ -157,29 +157,32 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-_LEVEL_FORMATS = {"amplitude": lambda v: f"{1e3 * v:.3g} mm", "frequency": lambda v: f"{v:.3g} Hz",
-                  "current": lambda v: f"{v:.3g} A"}
+_LEVEL_FORMATS = {"amplitude": lambda v: f"{1e3 * v:.3g} mm", "frequency": lambda v: f"{v:.3g} Hz"}
 
 
-def _level(v: Any, factor: str) -> str:
+def _level(v: Any, factor: str, command_unit: str = "A") -> str:
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "n/a"
     if isinstance(v, str):
         return v
+    if factor == "current":
+        return f"{float(v):.3g} {command_unit}"
     fmt = _LEVEL_FORMATS.get(factor)
     return f"{v}" if fmt is None else fmt(float(v))
 
 
-def by_factor(rows: Iterable[dict[str, Any]], factors: Sequence[str] = FACTORS) -> dict[str, dict[str, Any]]:
+def by_factor(rows: Iterable[dict[str, Any]], factors: Sequence[str] = FACTORS,
+              command_unit: str = "A") -> dict[str, dict[str, Any]]:
     """Aggregate per-record metric rows by each test factor (rows carry ``amplitude``, ``frequency``,
-    ``current`` as numbers, strings such as ``'random'``, or None)."""
+    ``current`` as numbers, strings such as ``'random'``, or None); command levels are labelled in
+    ``command_unit`` (``'A'`` or ``'V'``)."""
     rows = list(rows)
     out: dict[str, dict[str, Any]] = {}
     for fac in factors:
         groups: dict[str, list[dict[str, Any]]] = {}
         keys: dict[str, float] = {}
         for r in rows:
-            lev = _level(r.get(fac), fac)
+            lev = _level(r.get(fac), fac, command_unit)
             groups.setdefault(lev, []).append(r)
             val = r.get(fac)
             keys[lev] = float(val) if isinstance(val, int | float) and np.isfinite(val) else np.inf

@@ -111,9 +111,9 @@ def chebyshev_nodes(lo: float, hi: float, degree: int) -> np.ndarray:
     return 0.5 * (lo + hi) - 0.5 * (hi - lo) * np.cos(np.pi * k / degree)
 
 
-def node_name(prefix: str, u: float, single: bool = False) -> str:
-    """Name of a node parameter, e.g. ``Fy@0.5A`` (``Fy`` for a constant)."""
-    return prefix if single else f"{prefix}@{u:.4g}A"
+def node_name(prefix: str, u: float, single: bool = False, unit: str = "A") -> str:
+    """Name of a node parameter, e.g. ``Fy@0.5A`` (``Fy`` for a constant; ``Fy@1.344V`` for a voltage command)."""
+    return prefix if single else f"{prefix}@{u:.4g}{unit}"
 
 
 def _vinv(nodes: np.ndarray) -> np.ndarray:
@@ -311,20 +311,22 @@ class Parameterisation:
     # -- constructors ---------------------------------------------------------------------------
     @classmethod
     def classic(cls, init: dict[str, Any], *, alpha_nodes: np.ndarray, c0_nodes: np.ndarray, form: str = "normalised",
-                eta_free: bool, fixed: dict[str, float] | None = None, free: tuple[str, ...] = ()) -> Parameterisation:
+                eta_free: bool, fixed: dict[str, float] | None = None, free: tuple[str, ...] = (),
+                command_unit: str = "A") -> Parameterisation:
         """Parameterisation of :class:`ClassicBoucWen` from data-driven starting values ``init``
-        (see :func:`sysid.identification.initial.starting_values`)."""
+        (see :func:`sysid.identification.initial.starting_values`); ``command_unit`` names the nodes."""
+        cu = command_unit
         fixed = dict(fixed or {})
         single_a = alpha_nodes.size == 1
         single_c = c0_nodes.size == 1
         ps: list[FitParameter] = []
         fmax = init["f_max"]
         for u, fy in zip(alpha_nodes, init["Fy"], strict=True):
-            ps.append(_pos(node_name("Fy", u, single_a), fy, hi=5 * fmax, unit="N",
-                           desc=f"yield force alpha(u) z_s at u = {u:.4g} A"))
+            ps.append(_pos(node_name("Fy", u, single_a, cu), fy, hi=5 * fmax, unit="N",
+                           desc=f"yield force alpha(u) z_s at u = {u:.4g} {cu}"))
         for u, c in zip(c0_nodes, init["c0"], strict=True):
-            ps.append(_pos(node_name("c0", u, single_c), c, hi=50 * init["c_scale"], unit="N s/m",
-                           desc=f"viscous coefficient c0 at u = {u:.4g} A"))
+            ps.append(_pos(node_name("c0", u, single_c, cu), c, hi=50 * init["c_scale"], unit="N s/m",
+                           desc=f"viscous coefficient c0 at u = {u:.4g} {cu}"))
         ps += _shape_params(init, kz_desc="inverse pre-yield displacement A / z_s (n = 1: beta + gamma)")
         ps.append(_eta_param(init, eta_free))
         ps.append(FitParameter("n", 1.0, 0.5, 4.0, vary=False, unit="-", description="Bouc-Wen exponent",
@@ -346,23 +348,25 @@ class Parameterisation:
     @classmethod
     def spencer(cls, init: dict[str, Any], *, alpha_nodes: np.ndarray, c0_nodes: np.ndarray, c1_nodes: np.ndarray,
                 shape_current: str, eta_free: bool, form: str = "normalised", fixed: dict[str, float] | None = None,
-                free: tuple[str, ...] = ()) -> Parameterisation:
-        """Parameterisation of :class:`SpencerBoucWen` (z normalised so that z_s(0) = 1)."""
+                free: tuple[str, ...] = (), command_unit: str = "A") -> Parameterisation:
+        """Parameterisation of :class:`SpencerBoucWen` (z normalised so that z_s(0) = 1); ``command_unit`` names
+        the nodes and the unit of ``e``."""
+        cu = command_unit
         fixed = dict(fixed or {})
         rho = init.get("c1_over_c0", 10.0)
         gain = (1 + rho) / rho  # c1 / (c0 + c1) scales the hysteretic and viscous parts of the force
         fmax = init["f_max"]
         ps: list[FitParameter] = []
         for u, fy in zip(alpha_nodes, init["Fy"], strict=True):
-            ps.append(_pos(node_name("Fy", u, alpha_nodes.size == 1), fy * gain, hi=10 * fmax, unit="N",
-                           desc=f"hysteretic force scale alpha(u) z_s(u) at u = {u:.4g} A"))
+            ps.append(_pos(node_name("Fy", u, alpha_nodes.size == 1, cu), fy * gain, hi=10 * fmax, unit="N",
+                           desc=f"hysteretic force scale alpha(u) z_s(u) at u = {u:.4g} {cu}"))
         for u, c in zip(c0_nodes, init["c0"], strict=True):
-            ps.append(_pos(node_name("c0", u, c0_nodes.size == 1), c * gain, hi=100 * init["c_scale"],
-                           unit="N s/m", desc=f"c0 (parallel dashpot) at u = {u:.4g} A"))
+            ps.append(_pos(node_name("c0", u, c0_nodes.size == 1, cu), c * gain, hi=100 * init["c_scale"],
+                           unit="N s/m", desc=f"c0 (parallel dashpot) at u = {u:.4g} {cu}"))
         for u, c in zip(c1_nodes, np.interp(c1_nodes, c0_nodes, init["c0"]) if c0_nodes.size > 1
                         else np.full(c1_nodes.size, init["c0"][0]), strict=True):
-            ps.append(_pos(node_name("c1", u, c1_nodes.size == 1), max(c, 1e-3 * init["c_scale"]) * gain * rho,
-                           hi=1e3 * init["c_scale"], unit="N s/m", desc=f"c1 (internal dashpot) at u = {u:.4g} A",
+            ps.append(_pos(node_name("c1", u, c1_nodes.size == 1, cu), max(c, 1e-3 * init["c_scale"]) * gain * rho,
+                           hi=1e3 * init["c_scale"], unit="N s/m", desc=f"c1 (internal dashpot) at u = {u:.4g} {cu}",
                            log=True, lo=1e-2 * init["c_scale"]))
         ks = init["k_scale"]
         ps.append(FitParameter("k0", 0.01 * ks, 0.0, 10 * ks, unit="N/m", description="stiffness in series with c1",
@@ -377,7 +381,7 @@ class Parameterisation:
         ps += _shape_params(init, kz_desc="inverse pre-yield (relative) displacement A / z_s(0)")
         ur = max(float(np.ptp(np.r_[alpha_nodes, c0_nodes])), 1e-9)
         e0 = float(np.clip(2.0 * init.get("kz_slope", 0.0), -6.0 / ur, 6.0 / ur))  # kz(u) ~ exp(e u / n), n = 2
-        ps.append(FitParameter("e", e0, -8.0 / ur, 8.0 / ur, vary=shape_current == "exp", unit="1/A",
+        ps.append(FitParameter("e", e0, -8.0 / ur, 8.0 / ur, vary=shape_current == "exp", unit=f"1/{cu}",
                                description="gamma(u) = gamma e^(e u), beta(u) = beta e^(e u)",
                                search_min=max(e0 - 2.0 / ur, -8.0 / ur), search_max=min(e0 + 2.0 / ur, 8.0 / ur),
                                scale=1.0 / ur,

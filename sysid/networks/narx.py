@@ -8,6 +8,7 @@ described in :mod:`sysid.fit._narx` (the command) and :mod:`sysid.train.simulati
 from __future__ import annotations
 
 import copy
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from sysid._errors import DataError
-from sysid._io import atomic_dir
+from sysid._io import atomic_dir, file_sha256
 from sysid.report import md_table, provenance, write_card
 
 #: plateau stop (patience, tol) of the series-parallel training of ``narx`` by ``--loss`` (``--patience`` / ``--tol``
@@ -30,7 +31,7 @@ def _strip(recs: Sequence[dict], output: str, grey: bool) -> list[dict[str, np.n
     """Model inputs of series dicts: the arrays (no name, dt, valid); the residual as output with a grey box."""
     out = []
     for r in recs:
-        d = {k: v for k, v in r.items() if k not in ("name", "dt", "valid")}
+        d = {k: v for k, v in r.items() if k not in ("name", "dt", "valid", "command_unit")}
         if grey:
             d[output] = r[output] - r["f_bw"]
         out.append(d)
@@ -69,22 +70,72 @@ def _slice(r: dict, i: int, j: int | None = None) -> dict:
     return {k: (v[i:j] if isinstance(v, np.ndarray) else v) for k, v in r.items()}
 
 
-def block_split(records: Sequence[dict], fraction: float, m: int) -> tuple[list[dict], list[dict]]:
-    """The last ``fraction`` of every record's predicted samples for early stopping (as the inverse command).
+#: the folder inside a grey-box network's folder that holds its Bouc-Wen card's ``parameters.json``
+GREY_BOX_DIR = "grey_box"
 
-    A stop block starts ``m`` samples (the largest lag) before its first predicted sample, so its regressors and
-    its free-run seed are measured samples of the same record. Records too short to split stay whole.
+#: share of each damper record's predicted samples held out for early stopping, and in how many blocks
+STOP_FRACTION, STOP_BLOCKS = 0.15, 3
+
+#: an early-stopping block whose input RMS differs from the rest of its record by more than this factor is
+#: reported (a shutdown at the end of a test, a pause, a saturated stretch: not the damper being fitted)
+STOP_RMS_FACTOR = 2.0
+
+
+def stop_blocks(records: Sequence[dict], fraction: float, m: int, n_blocks: int = STOP_BLOCKS,
+                inputs: Sequence[str] = ()) -> tuple[list[dict], list[dict], dict[str, Any]]:
+    """Early-stopping blocks spread over every record, the pieces left for fitting, and what was chosen.
+
+    Each record's predicted samples (from ``m`` on) lose ``fraction`` of their count to ``n_blocks`` equal
+    blocks centred at ``(j + 1/2) / n_blocks`` of the record, so that the blocks sample the whole test (its start,
+    middle and end), not only its last stretch, which often holds the test's shutdown (command to zero, motion
+    stopping). A block starts ``m`` samples (the largest lag) before its first predicted sample, so its
+    regressors and its free-run seed are measured samples of the same record; a fitting piece after a block
+    likewise starts ``m`` samples early (those samples are regressors only). Records too short to split stay
+    whole.
+
+    Returns
+    -------
+    fit, stop : list of dict
+        Fitting pieces and early-stopping blocks (series dicts; blocks named ``NAME[a:b]``).
+    info : dict
+        ``rule``, ``blocks`` (record, first and last+1 predicted sample) and ``warnings``: blocks whose RMS of an
+        input (``inputs``) differs from the rest of the record by more than :data:`STOP_RMS_FACTOR`.
     """
-    fit, stop = [], []
+    fit, stop, blocks, warns = [], [], [], []
     for r in records:
         n = len(next(v for v in r.values() if isinstance(v, np.ndarray)))
         k = int(round(fraction * max(n - m, 0)))
-        if k < 1 or n - k <= 2 * m:
+        kb = k // max(n_blocks, 1)
+        if kb < 1 or n - k <= (n_blocks + 1) * 2 * m:
             fit.append(r)
             continue
-        fit.append(_slice(r, 0, n - k))
-        stop.append({**_slice(r, n - k - m), "name": f"{r['name']}[end]"})
-    return fit, stop
+        span = n - m
+        starts = [m + int(round((j + 0.5) * span / n_blocks - 0.5 * kb)) for j in range(n_blocks)]
+        prev = 0
+        rest = np.ones(n, dtype=bool)
+        for a in starts:
+            b = a + kb
+            fit.append({**_slice(r, prev, a), "name": r["name"]} if prev == 0 else
+                       {**_slice(r, prev - m, a), "name": f"{r['name']}[{prev}:{a}]"})
+            stop.append({**_slice(r, a - m, b), "name": f"{r['name']}[{a}:{b}]"})
+            blocks.append({"record": r["name"], "samples": [a, b]})
+            rest[a:b] = False
+            prev = b
+        fit.append({**_slice(r, prev - m, None), "name": f"{r['name']}[{prev}:]"})
+        for a in starts:
+            for name in inputs:
+                x = r.get(name)
+                if not isinstance(x, np.ndarray):
+                    continue
+                blk = float(np.sqrt(np.mean(np.square(x[a:a + kb]))))
+                oth = float(np.sqrt(np.mean(np.square(x[rest]))))
+                if oth > 0 and not (1 / STOP_RMS_FACTOR <= blk / oth <= STOP_RMS_FACTOR):
+                    warns.append(f"early-stopping block {r['name']}[{a}:{a + kb}]: RMS of {name} is "
+                                 f"{blk / oth:.2g}x that of the rest of the record (a pause, a shutdown or a "
+                                 "saturated stretch?); early stopping judges the fit partly on it")
+    rule = (f"{fraction:.0%} of each record's predicted samples in {n_blocks} blocks spread over the record "
+            "(centred at 1/6, 1/2, 5/6 for 3 blocks)")
+    return fit, stop, {"rule": rule, "blocks": blocks, "warnings": warns}
 
 
 def _with_weights(model: Any, weights: list) -> Any:
@@ -140,8 +191,9 @@ def train_narx(out: str | Path, train: Sequence[dict], val: Sequence[dict], test
         parameters (``search.summary``, ``search.markdown(out)``), extra markdown sections.
     early_stop : {"end", "block"}
         ``"end"``: the estimator's ``val_fraction`` block at the end of the stacked training records (a
-        generic series); ``"block"``: the last 15% of every training record (:func:`block_split`; damper
-        records, every test condition in the early-stopping set).
+        generic series); ``"block"``: 15% of every training record in blocks spread over it (:func:`stop_blocks`;
+        damper records: every test condition, and every part of each test, in the early-stopping set; the card
+        lists the blocks and warns when a block's excitation differs from the rest of its record).
 
     Returns
     -------
@@ -157,7 +209,11 @@ def train_narx(out: str | Path, train: Sequence[dict], val: Sequence[dict], test
                           clip=clip, units=units, seed=seed, sample_stride=stride, loss=loss, window=window,
                           simulation_lm=simulation_lm, **net)
     m0 = max(max(v) for v in lags.values()) * int(lag_step)
-    fit_recs, stop_recs = block_split(train, 0.15, m0) if early_stop == "block" else (list(train), [])
+    stopping: dict[str, Any] | None = None
+    if early_stop == "block":
+        fit_recs, stop_recs, stopping = stop_blocks(train, STOP_FRACTION, m0, inputs=inputs)
+    else:
+        fit_recs, stop_recs = list(train), []
     model.fit(_strip(fit_recs, output, grey), validation=_strip(stop_recs, output, grey) if stop_recs else None)
     m = model.max_shift_
     fb = model._has_feedback()
@@ -196,8 +252,15 @@ def train_narx(out: str | Path, train: Sequence[dict], val: Sequence[dict], test
                                           "best_epoch": int(model.result_.best_epoch),
                                           "seconds": float(model.result_.elapsed_s)})
     extra["training_stages"] = training
+    if stopping is not None:
+        extra["early_stopping"] = stopping
+    grey_dir = Path(grey_box[1]) if grey else None
     if grey:
-        extra["grey_box"] = {"bouc_wen": grey_box[1], "network_output": f"{output} - f_bw (residual)"}
+        dts = sorted({round(float(r["dt"]), 12) for r in train if "dt" in r})
+        extra["grey_box"] = {"bouc_wen": f"in `{grey_dir}`", "network_output": f"{output} - f_bw (residual)",
+                             "bouc_wen_parameters": f"{GREY_BOX_DIR}/parameters.json",
+                             "bouc_wen_sha256": file_sha256(grey_dir / "parameters.json"),
+                             "sample_rate_hz": 1.0 / dts[0] if len(dts) == 1 else None}
     cmp = None
     if compare:
         cmp = _compare(compare, val or train, output, m)
@@ -208,6 +271,9 @@ def train_narx(out: str | Path, train: Sequence[dict], val: Sequence[dict], test
     card = network_card(model, "narx", metrics, extra=extra, provenance=provenance(seed, hashed))
     with atomic_dir(out) as tmp:
         model.save(tmp)
+        if grey:  # the Bouc-Wen card travels with the network: predict adds its force back (JSON only)
+            (tmp / GREY_BOX_DIR).mkdir()
+            shutil.copyfile(grey_dir / "parameters.json", tmp / GREY_BOX_DIR / "parameters.json")
         figs = []
         if val or train:
             r = (val or train)[0]
@@ -219,8 +285,16 @@ def train_narx(out: str | Path, train: Sequence[dict], val: Sequence[dict], test
             sections.append(("Output-error fine-tuning", _tuning_md(metrics, training, modes)))
         if grey:
             sections.append(("Grey box", f"The network models the residual `{output} - f_bw` of the Bouc-Wen model "
-                                         f"{grey_box[1]}; predictions are `f_bw + residual`. Loading the network "
-                                         "folder alone gives the residual."))
+                                         f"in `{grey_dir}` (sha256 {extra['grey_box']['bouc_wen_sha256'][:12]}..., "
+                                         f"copied to `{GREY_BOX_DIR}/parameters.json`); predictions are "
+                                         "`f_bw + residual` (`python -m sysid.predict` on this folder returns the "
+                                         "whole force; the network alone gives the residual)."))
+        if stopping is not None:
+            blk = ", ".join(f"{b['record']} {b['samples'][0]}-{b['samples'][1]}" for b in stopping["blocks"][:12])
+            more = len(stopping["blocks"]) - 12
+            sections.append(("Early stopping", f"Held out for early stopping: {stopping['rule']}. Blocks (record, "
+                             f"predicted samples): {blk}{f' and {more} more' if more > 0 else ''}."
+                             + "".join(f"\n\n**Warning**: {w}." for w in stopping["warnings"])))
         if cmp is not None:
             sections.append(("Comparison with the Bouc-Wen card", _compare_md(metrics, cmp, bool(val))))
         if notes:
