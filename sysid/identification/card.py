@@ -519,6 +519,7 @@ def _details_md(fitter: BoucWenFitter) -> str:
 
 def _range_md(fitter: BoucWenFitter, rng: dict[str, Any]) -> str:
     fr = rng["frequency"]
+    word = "current" if _cu(fitter) in ("A", "mA") else "voltage"
 
     def span(key: str, scale: float = 1.0, unit: str = "") -> str:
         lo, hi = rng[key]
@@ -539,17 +540,16 @@ def _range_md(fitter: BoucWenFitter, rng: dict[str, Any]) -> str:
                   ["RMS velocity", span("velocity_rms", 1, "m/s")]]
     rows = [
         *motion,
-        ["current" if _cu(fitter) in ("A", "mA") else "voltage",
-         f"{rng['current'][0]:.3g} - {rng['current'][1]:.3g} {_cu(fitter)}"],
+        [word, f"{rng['current'][0]:.3g} - {rng['current'][1]:.3g} {_cu(fitter)}"],
         ["peak force", f"{rng['force_peak']:.4g} N"],
         ["sample interval", ", ".join(f"{1e3 * d:g} ms" for d in rng["dt"])],
-        ["records", f"{rng['records']} ({rng['variable_current_records']} with variable current)"],
+        ["records", f"{rng['records']} ({rng['variable_current_records']} with variable {word})"],
     ]
-    return ("Force prediction of this damper from its displacement, velocity and commanded current, e.g. for "
+    return (f"Force prediction of this damper from its displacement, velocity and commanded {word}, e.g. for "
             "controller design and closed-loop simulation, inside the operating range of the training data:\n\n"
             + md_table(["quantity", "training range"], rows)
-            + "\n\nOutside this range (currents, velocities, amplitudes) the model extrapolates: the current "
-              "polynomials in particular are not constrained beyond the training currents.")
+            + f"\n\nOutside this range ({word}s, velocities, amplitudes) the model extrapolates: the {word} "
+              f"polynomials in particular are not constrained beyond the training {word}s.")
 
 
 def _param_rows(lf: LevelFit, command_unit: str = "A") -> list[list[Any]]:

@@ -267,7 +267,8 @@ def train_narx(out: str | Path, train: Sequence[dict], val: Sequence[dict], test
         extra["compare"] = cmp
     if search is not None:
         extra["search"] = search.summary
-    hashed = [HashedSeries({k: v for k, v in r.items() if k not in ("dt",)}) for r in [*train, *val, *test]]
+    hashed = [HashedSeries({k: v for k, v in r.items() if k not in ("dt", "command_unit")})
+              for r in [*train, *val, *test]]
     card = network_card(model, "narx", metrics, extra=extra, provenance=provenance(seed, hashed))
     with atomic_dir(out) as tmp:
         model.save(tmp)
