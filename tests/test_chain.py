@@ -4,7 +4,8 @@ Truth: a damper whose parameters we choose (a classic model away from Table 1, a
 model) generates the records; the closed loop with the fitted card as the plant must respond like the loop
 with the true damper. The tolerance, 3% on the top-floor response, is the toolkit's promise for an identified
 plant: an identification at the noise floor (force NRMSE about 1% here) moves the response by less than that.
-The last test runs the main job on one voltage-commanded 3 kHz record end to end (slow).
+The last test runs the main job on one voltage-commanded 3 kHz record with a real export's defects end to end
+(slow).
 """
 
 from __future__ import annotations
@@ -84,8 +85,11 @@ def test_loop_with_the_fitted_card_responds_like_the_true_damper(kind, tmp_path)
 
 @pytest.mark.slow
 def test_main_job_on_one_voltage_record_at_3_khz(tmp_path):
-    """The README's own-damper command on one 5 s record: cm, V, 4-decimal time stamps at 3004.8 Hz, command
-    noise below zero (clipped), a classic damper; every stage runs and the loop runs at the record's rate."""
+    """The README's own-damper command on one 5 s record with the defects of a real test machine's export: cm,
+    V, random displacement, time stamps printed with 5 significant digits at 3004.8 Hz (given with
+    --sample-rate), command dips below zero (clipped), a noisy measured velocity (the velocity-noise correction
+    is on by default), a classic damper; every stage runs, the loop runs at the record's rate, and every card
+    says V."""
     fs = 3004.8
     truth = ClassicBoucWen(**CLASSIC)
     (r,) = synthetic_records(truth, (0.0, 2.0), fs=fs, stroke=8e-3, velocity=0.08, n_records=1, duration=5.0,
@@ -94,11 +98,13 @@ def test_main_job_on_one_voltage_record_at_3_khz(tmp_path):
     path = tmp_path / "volt.csv"
     volt = r.i + 0.004 * rng.standard_normal(r.n)
     volt[:50] = -0.01  # driver noise below 0 V at the start of the test
-    pd.DataFrame({"time": np.round(r.t, 4), "disp_cm": 100 * r.x, "force": r.f + 0.05 * rng.standard_normal(r.n),
-                  "volt": volt}).to_csv(path, index=False)
+    pd.DataFrame({"time": [f"{v:.5g}" for v in r.t], "disp_cm": 100 * r.x,
+                  "vel_cm_s": 100 * (r.v + 2e-4 * rng.standard_normal(r.n)),
+                  "force": r.f + 0.05 * rng.standard_normal(r.n), "volt": volt}).to_csv(path, index=False)
     out = tmp_path / "run"
-    rc = fit_main(["pipeline", "--data", str(path), "--columns", "t=time,x=disp_cm,f=force,i=volt",
-                   "--units", "x=cm,i=V", "--clip", "i=0:", "--model", "classic", "--quick", "--out", str(out)])
+    rc = fit_main(["pipeline", "--data", str(path), "--columns", "t=time,x=disp_cm,v=vel_cm_s,f=force,i=volt",
+                   "--units", "x=cm,v=cm/s,i=V", "--clip", "i=0:", "--sample-rate", str(fs), "--model", "classic",
+                   "--quick", "--out", str(out)])
     assert rc == 0
     res = json.loads((out / "closed-loop" / "results.json").read_text())
     assert res["protocol"]["command_unit"] == "V"
@@ -110,6 +116,11 @@ def test_main_job_on_one_voltage_record_at_3_khz(tmp_path):
     bw = json.loads((out / "bouc-wen" / "card.json").read_text())
     clipped = bw["data_rules"]["records"]["volt"]["clipped"]["i"]
     assert clipped["below"] == int((volt < 0).sum())  # every sample below 0 V was clipped and counted
+    for split in ("train",):
+        assert np.isfinite(bw["metrics"][split]["nrmse"])
+    assert "input_noise" in bw["fit"]["joint"]  # the correction ran, applied or not (the card says which)
+    assert all(k.endswith("V") for k in bw["parameters"] if "@" in k)
+    assert bw["operating_range"]["periodic_records"] == 0
     assert "closed-loop" in (out / "index.md").read_text()
 
 

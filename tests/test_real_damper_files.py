@@ -288,3 +288,35 @@ def test_grey_box_narx_carries_its_card_and_predict_returns_the_whole_force(tmp_
     residual = model.predict({"x": r.x, "v": r.v, "i": r.i}, mode="one-step")
     ok = np.isfinite(pred["f_pred"].to_numpy())
     np.testing.assert_allclose(pred["f_pred"].to_numpy()[ok], (f_bw + residual)[ok], rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_spencer_fit_with_parameters_at_bounds_and_velocity_noise_gives_a_finite_card(tmp_path):
+    """A Spencer damper with k0 = 0 (at its bound) measured with a noisy velocity, fitted with the default
+    velocity-noise correction: the card is finite, the parameters at a bound are named and not extrapolated, and
+    the card says whether the correction was applied and why not."""
+    from dataclasses import replace
+
+    from sysid.identification import BoucWenFitter
+    from sysid.identification.recipe import identify
+    from sysid.models.bouc_wen import SpencerBoucWen
+
+    truth = SpencerBoucWen(**{**SpencerBoucWen().to_dict(), "k0": 0.0})
+    recs = synthetic_records(truth, (0.0, 1.5), fs=1000.0, stroke=0.01, velocity=0.1, n_records=3, duration=4.0,
+                             seed=4)
+    rng = np.random.default_rng(1)
+    recs = [replace(r, v=r.v + 0.003 * rng.standard_normal(r.n), f=r.f + 0.01 * np.std(r.f) * rng.standard_normal(r.n),
+                    meta={**r.meta, "velocity": "measured"}) for r in recs]
+    fitter = BoucWenFitter(model="spencer", budget="quick", input_noise="auto", require_convergence=False, seed=0)
+    done = identify(recs, fitter=fitter, out=tmp_path / "bw")
+    noise = done.card["fit"]["joint"]["input_noise"]
+    assert noise["held_at_bound"], noise  # the fit leaves some parameter at a bound (k1 or k0 here)
+    for name in noise["held_at_bound"]:
+        assert "bound" in done.card["parameters"][name]["note"]
+    assert np.isfinite(done.card["metrics"]["train"]["nrmse"])
+    md = (tmp_path / "bw" / "model_card.md").read_text()
+    if noise["applied"]:
+        assert "are not corrected" in md
+    else:
+        assert "not applied" in md and noise["reason"] in md
+        assert any("SIMEX" in w for w in done.warnings)

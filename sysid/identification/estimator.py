@@ -639,7 +639,8 @@ class BoucWenFitter(BaseEstimator):
             if not verdict["applied"]:
                 noise_refused = {k: v for k, v in noise.items() if k != "correction"}
                 self._say(f"{label}velocity-noise correction not applied: {verdict['reason']}")
-                warnings.warn(f"{label}the velocity-noise (SIMEX) correction was not applied: {verdict['reason']}; "
+                warnings.warn(f"the velocity-noise (SIMEX) correction of the {label.strip().rstrip(':')} fit was not "
+                              f"applied: {verdict['reason']}; "
                               "the estimate and its standard errors are the uncorrected ones", IdentifiabilityWarning,
                               stacklevel=2)
                 noise = None
