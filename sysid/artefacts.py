@@ -61,9 +61,9 @@ def load(folder: str | os.PathLike, *, role: str = "model") -> Artefact:
     kind, f = format_of(folder, role=role)
     card = card_of(folder)
     if kind == "bouc-wen":
-        from sysid.identification.estimator import load_model
+        from sysid.identification.bouc_wen_card import BoucWenCard
 
-        model: Any = load_model(f.parent)
+        model: Any = BoucWenCard.read(f.parent).simulator()
     elif kind == "network":
         from sysid.models.narx import NARXRegressor
 

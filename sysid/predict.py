@@ -35,7 +35,9 @@ def _run(a: argparse.Namespace) -> int:
 
     kind, _ = format_of(a.model)
     if kind == "bouc-wen":
-        from sysid.identification.estimator import predict_frame
+        from sysid.identification.bouc_wen_card import BoucWenCard
+
+        predict_frame = BoucWenCard.read(a.model).predict_table
     elif kind == "network":
         from sysid.networks.predict import predict_frame
     else:
@@ -43,7 +45,7 @@ def _run(a: argparse.Namespace) -> int:
                         "(python -m sysid.evaluate), not on a table; point --model at a network or Bouc-Wen folder")
     frame, _, _ = read_table(a.data)
     name, values = predict_frame(
-        Path(a.model), frame, mode=a.mode, source=a.data,
+        *([] if kind == "bouc-wen" else [Path(a.model)]), frame, mode=a.mode, source=a.data,
         columns=parse_mapping(a.columns, "columns"), units=parse_mapping(a.units, "units"),
     )
     out = frame.copy()

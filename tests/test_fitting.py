@@ -29,8 +29,8 @@ from sysid import DataError, FitError
 from sysid.data import DamperRecord
 from sysid.datasets import load_dataset, manifest
 from sysid.identification import BoucWenFitter, IdentifiabilityWarning, aggregate, by_factor, load_model, record_metrics
+from sysid.identification.bouc_wen_card import BoucWenCard, PerCurrentModel
 from sysid.identification.card import _yield_curve
-from sysid.identification.estimator import PerCurrentModel, predict_frame
 from sysid.identification.parameterisation import from_normal_form, normal_form, rescale_z
 from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 
@@ -249,7 +249,7 @@ def test_save_and_load_model(joint, tmp_path, rotary):
     np.testing.assert_allclose(m.force(r.dt, r.x, r.v, r.i), joint.predict(r))
     frame = r.to_frame().drop(columns=["f"])
     frame["x"] *= 1e3
-    name, vals = predict_frame(tmp_path, frame, units={"x": "mm"})
+    name, vals = BoucWenCard.read(tmp_path).predict_table(frame, units={"x": "mm"})
     assert name == "f"
     np.testing.assert_allclose(vals, joint.predict(r), rtol=1e-9, atol=1e-9)
 

@@ -251,8 +251,7 @@ def test_early_stopping_blocks_spread_over_the_record_and_an_unlike_block_is_rep
 def test_grey_box_narx_carries_its_card_and_predict_returns_the_whole_force(tmp_path):
     """A grey-box NARX on the residual of a Bouc-Wen card: the folder holds the card (hash recorded), and
     ``python -m sysid.predict`` returns f_bw + residual, the same as computing both here."""
-    from sysid.identification import BoucWenFitter
-    from sysid.identification.estimator import load_model
+    from sysid.identification import BoucWenFitter, load_model
     from sysid.models.narx import NARXRegressor
     from sysid.predict import main as predict_main
 
@@ -320,3 +319,26 @@ def test_spencer_fit_with_parameters_at_bounds_and_velocity_noise_gives_a_finite
     else:
         assert "not applied" in md and noise["reason"] in md
         assert any("SIMEX" in w for w in done.warnings)
+
+
+def test_semicolon_csv_with_decimal_commas_and_a_preamble(tmp_path):
+    """A locale's export: ``;`` between fields, decimal commas, two comment lines before the header and units in
+    the column names. It reads to the same numbers as the plain CSV, and a bad value is named by its own line."""
+    n = 400
+    t = np.arange(n) / 1000.0
+    x = 0.004 * np.sin(2 * np.pi * 3.0 * t)
+    v = np.gradient(x, t)
+    f = 30 * np.tanh(v / 0.05) + 200 * v  # no flat top (a saturated sensor would be masked and warned about)
+    lines = ["# rig export v2", "# operator: test", "Zeit [s];Weg [mm];Kraft [kN];Strom [A]"]
+    lines += [f"{a:.4f};{1e3 * b:.5f};{1e-3 * c:.7f};0.5".replace(".", ",") for a, b, c in zip(t, x, f, strict=True)]
+    p = tmp_path / "eu.csv"
+    p.write_text("\n".join(lines) + "\n")
+    cols = {"t": "Zeit [s]", "x": "Weg [mm]", "f": "Kraft [kN]", "i": "Strom [A]"}
+    r = load_record(p, columns=cols, units={"x": "mm", "f": "kN"})
+    np.testing.assert_allclose(r.x, x, atol=0.5e-8)  # 5 decimals of mm
+    np.testing.assert_allclose(r.f, f, atol=0.5e-4)  # 7 decimals of kN
+    bad = lines.copy()
+    bad[3 + 20] = bad[3 + 20].replace(bad[3 + 20].split(";")[2], "NaN")  # data sample 20 is line 24 of the file
+    p.write_text("\n".join(bad) + "\n")
+    with pytest.raises(DataError, match="first at row 24"):
+        load_record(p, columns=cols, units={"x": "mm", "f": "kN"})

@@ -145,7 +145,8 @@ def test_a_card_without_a_joint_covariance_is_refused(tmp_path):
         card_covariance(tmp_path)
     d = tmp_path / "pc"
     d.mkdir()
-    (d / "parameters.json").write_text(json.dumps({"mode": "per-current", "model_class": "ClassicBoucWen"}))
+    (d / "parameters.json").write_text(json.dumps({"format": "sysid.bouc-wen/1", "mode": "per-current",
+                                                   "model_class": "ClassicBoucWen"}))
     (d / "card.json").write_text("{}")
     with pytest.raises(DataError, match="per-current.*joint fit"):
         card_covariance(d)

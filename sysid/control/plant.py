@@ -27,15 +27,12 @@ Sources (:func:`load_plant`):
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from sysid._errors import DataError
-from sysid._io import read_json_object
 from sysid.control.kernel import DM_CLASSIC, DM_SPENCER
 from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 
@@ -143,10 +140,6 @@ class Plant:
         }
 
 
-def _read(path: Path) -> dict[str, Any]:
-    return read_json_object(path, "rewrite it with `python -m sysid.fit bouc-wen`")
-
-
 def load_plant(spec: str | os.PathLike) -> Plant:
     """The plant of ``--damper``: ``"table1"`` or a folder written by ``python -m sysid.fit bouc-wen``.
 
@@ -158,43 +151,27 @@ def load_plant(spec: str | os.PathLike) -> Plant:
     if str(spec) == "table1":
         return Plant.table1()
     from sysid.formats import format_of
-    from sysid.identification.estimator import load_model as load_bouc_wen
+    from sysid.identification.bouc_wen_card import BoucWenCard
 
     kind, f = format_of(spec, role="damper")
     if kind != "bouc-wen":
         raise DataError(f"--damper {spec}: holds a {kind} model, not a Bouc-Wen damper; point at a folder written "
                         f"by `python -m sysid.fit bouc-wen` or use --damper table1")
-    raw = f.read_bytes()
-    d = _read(f)
-    if d.get("mode") != "joint":
+    card = BoucWenCard.read(f.parent)
+    if not card.is_joint:
         raise DataError(
-            f"{f}: a {d.get('mode')!r} fit cannot be the closed-loop plant: between its current levels the force "
+            f"{f}: a {card.mode!r} fit cannot be the closed-loop plant: between its current levels the force "
             f"is an interpolation of separate fits, not a model of the damper under a varying command; fit the "
             f"joint model (`python -m sysid.fit bouc-wen --mode joint`)"
         )
-    card_file = f.parent / "card.json"
-    card = _read(card_file) if card_file.is_file() else {}
-    rng = d.get("command_range", d.get("current_range"))
-    where = f"{f} (command_range)"
-    if rng is None:
-        rng = (card.get("operating_range") or {}).get("current")
-        where = f"{card_file} (operating_range.current)"
+    rng, where = card.command_range()
     if rng is None:
         raise DataError(
             f"{f}: no command range recorded (command_range / current_range, or operating_range.current in "
             f"card.json); refit with `python -m sysid.fit bouc-wen` or add \"command_range\": [lo, hi] to {f.name}"
         )
-    unit = "A"
-    for src in (d, card, card.get("operating_range") or {}):
-        u = src.get("command_unit", src.get("command"))
-        if u is not None:
-            if str(u) not in _UNITS:
-                raise DataError(f"{f.parent}: command unit {u!r}; expected 'A'/'current' or 'V'/'voltage'")
-            unit = _UNITS[str(u)]
-            break
-    model = load_bouc_wen(spec)
     try:
-        return Plant(model, tuple(rng), unit, source=str(spec), card_sha256=hashlib.sha256(raw).hexdigest())
+        return Plant(card.simulator(), tuple(rng), card.command_unit, source=str(spec), card_sha256=card.sha256)
     except (DataError, TypeError) as exc:
         raise DataError(f"{where}: {exc}") from None
 

@@ -48,6 +48,36 @@ def _fmt(path: Path, fmt: str | None) -> str:
         ) from None
 
 
+def _sniff_csv(path: Path) -> tuple[str, str, int]:
+    """Delimiter, decimal mark and leading comment/blank lines of a CSV file, from its first lines.
+
+    Test-rig exports in many locales write ``;`` (or tab) between fields and a decimal comma (``0,0125``);
+    a header line with ``;`` or a tab picks that delimiter, and then a digit-comma-digit in the first data line
+    picks the decimal comma. Lines before the header that start with ``#`` or are blank are counted, so that
+    messages name the file's own line numbers.
+    """
+    import re
+
+    lead, header, first = 0, None, None
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            stripped = line.strip()
+            if header is None:
+                if not stripped or stripped.startswith("#"):
+                    lead += 1
+                    continue
+                header = line
+                continue
+            if stripped and not stripped.startswith("#"):
+                first = line
+                break
+    if header is None:
+        return ",", ".", lead
+    sep = ";" if ";" in header else ("\t" if "\t" in header else ",")
+    decimal = "," if sep != "," and first is not None and re.search(r"\d,\d", first) else "."
+    return sep, decimal, lead
+
+
 def read_table(path: str | os.PathLike, fmt: str | None = None) -> tuple[pd.DataFrame, dict[str, Any], int]:
     """Read a file into a DataFrame of float columns, plus embedded metadata and the header row count.
 
@@ -66,8 +96,9 @@ def read_table(path: str | os.PathLike, fmt: str | None = None) -> tuple[pd.Data
     meta: dict[str, Any] = {}
     try:
         if kind == "csv":
-            df = pd.read_csv(path, comment="#")
-            off = 2
+            sep, decimal, lead = _sniff_csv(path)
+            df = pd.read_csv(path, comment="#", sep=sep, decimal=decimal)
+            off = 2 + lead
         elif kind == "txt":
             df = pd.read_csv(path, sep=r"\s+", header=None, comment="#")
             df.columns = [str(c) for c in df.columns]

@@ -4,19 +4,25 @@ Public API
 ----------
 BoucWenFitter
     scikit-learn-style estimator (classic or Spencer model, joint or per-current).
+identify
+    The fit as a recipe: fit, validate, write the model card atomically (:mod:`sysid.identification.recipe`).
+BoucWenCard
+    A fitted folder read once: simulator, command range and unit, envelope, covariance for mismatch draws.
 IdentifiabilityWarning
     Raised (as a warning) when a fit is near-singular.
 load_model
-    The simulator stored by ``python -m sysid.fit bouc-wen``.
+    The simulator stored by ``python -m sysid.fit bouc-wen`` (``BoucWenCard.read(folder).simulator()``).
 record_metrics, by_factor, aggregate
     Validation metrics (RMSE, NRMSE, fit %, peak force and dissipated energy errors).
 """
 
-from sysid.identification.estimator import BoucWenFitter, LevelFit, PerCurrentModel, evaluate, load_model, predict_frame
+from sysid.identification.bouc_wen_card import BoucWenCard, PerCurrentModel, load_model
+from sysid.identification.estimator import BoucWenFitter, LevelFit, evaluate
 from sysid.identification.metrics import aggregate, by_factor, record_metrics
 from sysid.identification.uncertainty import IdentifiabilityWarning
 
 __all__ = [
+    "BoucWenCard",
     "BoucWenFitter",
     "IdentifiabilityWarning",
     "LevelFit",
@@ -25,6 +31,5 @@ __all__ = [
     "by_factor",
     "evaluate",
     "load_model",
-    "predict_frame",
     "record_metrics",
 ]

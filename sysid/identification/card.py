@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from sysid.data import DamperRecord
+from sysid.identification.bouc_wen_card import SIMULATOR_PARAMETER
 from sysid.identification.estimator import BoucWenFitter, LevelFit, evaluate
 from sysid.identification.metrics import FACTORS, aggregate, by_factor
 from sysid.report import fmt, md_table, save_figure
@@ -78,7 +79,7 @@ def _flat_parameters(fitter: BoucWenFitter, which: str = "parameters") -> dict[s
             continue
         for name, (val, why) in lf.parameterisation.fixed_model.items():
             out[name + tag] = {"value": val, "stderr": None, "min": val, "max": val, "vary": False, "unit": "-",
-                               "description": "simulator parameter", "note": why}
+                               "description": SIMULATOR_PARAMETER, "note": why}
     return out
 
 

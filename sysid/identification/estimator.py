@@ -32,22 +32,29 @@ import numpy as np
 from sklearn.base import BaseEstimator
 
 from sysid._errors import DataError, FitError
-from sysid._io import read_json, write_json
+from sysid._io import write_json
 from sysid.data import DamperRecord
 from sysid.data.command import command_label
+from sysid.identification.bouc_wen_card import (
+    FORMAT,
+    LEVEL_TOL,
+    BoucWenCard,
+    PerCurrentModel,
+    decode,
+    encode,
+    load_model,
+)
 from sysid.identification.initial import starting_values
 from sysid.identification.objective import OutputError, make_segments
 from sysid.identification.optimize import global_search, local_refine
 from sysid.identification.parameterisation import (
     Parameterisation,
     chebyshev_nodes,
-    from_normal_form,
-    normal_form,
 )
 from sysid.identification.uncertainty import IdentifiabilityWarning, Uncertainty, covariance
 from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 
-__all__ = ["BUDGETS", "BoucWenFitter", "LevelFit", "PerCurrentModel", "load_model", "predict_frame"]
+__all__ = ["BUDGETS", "BoucWenFitter", "LevelFit", "PerCurrentModel", "load_model"]
 
 MODELS = {"classic": ClassicBoucWen, "spencer": SpencerBoucWen}
 MODEL_TYPES = {"classic": "bouc-wen-classic", "spencer": "bouc-wen-spencer"}
@@ -58,9 +65,6 @@ BUDGETS: dict[str, dict[str, int]] = {
     "default": {"popsize": 10, "maxiter": 30, "max_nfev": 60},
     "thorough": {"popsize": 16, "maxiter": 100, "max_nfev": 200},
 }
-#: currents closer than this are one level [A]
-LEVEL_TOL = 1e-6
-FORMAT = "sysid.bouc-wen/1"
 
 
 @dataclass
@@ -114,51 +118,6 @@ class Problem:
     def vectors(self, XI: np.ndarray) -> np.ndarray:
         """Simulator vectors (B, n_model) of rows of optimiser coordinates (B, n_free)."""
         return self.par.model_vectors(self.par.full(self.par.from_xi(XI)))
-
-
-class PerCurrentModel:
-    """Constant-current models identified per current level, interpolated in between.
-
-    Between levels the scale-free parameters (:func:`~sysid.identification.parameterisation.normal_form`: yield
-    force, viscous coefficients, kz, q ...) are interpolated linearly in the current; outside the range of
-    levels the nearest level is used. Only constant-current records can be simulated.
-    """
-
-    def __init__(self, model_cls: type, levels: Sequence[float], models: Sequence[Any]) -> None:
-        order = np.argsort(levels)
-        self.model_cls = model_cls
-        self.levels = [float(levels[k]) for k in order]
-        self.models = [models[k] for k in order]
-        self._nf = [normal_form(m) for m in self.models]
-
-    def at(self, current: float):
-        """The constant-current simulator at ``current`` [A]."""
-        u = float(current)
-        for lev, m in zip(self.levels, self.models, strict=True):
-            if abs(lev - u) <= LEVEL_TOL:
-                return m
-        if u <= self.levels[0]:
-            return self.models[0]
-        if u >= self.levels[-1]:
-            return self.models[-1]
-        k = int(np.searchsorted(self.levels, u)) - 1
-        a, b = self.levels[k], self.levels[k + 1]
-        t = (u - a) / (b - a)
-        nf = {key: (1 - t) * self._nf[k][key] + t * self._nf[k + 1][key] if np.isfinite(self._nf[k][key])
-              else self._nf[k][key] for key in self._nf[k]}
-        return from_normal_form(self.model_cls, nf)
-
-    def simulate(self, dt: float, x, v, i, **kw):
-        """Simulate a constant-current record (see :meth:`ClassicBoucWen.simulate`)."""
-        i = np.broadcast_to(np.asarray(i, dtype=float), np.shape(x))
-        if np.ptp(i) > LEVEL_TOL:
-            raise DataError("a per-current model simulates constant-current records only (this one varies "
-                            f"from {i.min():.4g} to {i.max():.4g} A); fit with mode='joint' for variable current")
-        return self.at(float(i[0])).simulate(dt, x, v, i, **kw)
-
-    def force(self, dt: float, x, v, i, **kw) -> np.ndarray:
-        """Damper force [N] of a constant-current record."""
-        return self.simulate(dt, x, v, i, **kw).force
 
 
 def _record_current(r: DamperRecord) -> float | str:
@@ -763,8 +722,8 @@ class BoucWenFitter(BaseEstimator):
         }
         if self.mode == "joint":
             f = self.fits_[0]
-            out["parameters"] = _encode(f.model.to_dict())
-            out["fit_parameters"] = _encode({p.name: p.value for p in f.parameterisation.params})
+            out["parameters"] = encode(f.model.to_dict())
+            out["fit_parameters"] = encode({p.name: p.value for p in f.parameterisation.params})
             out["current_range"] = [self.train_range_["current"][0], self.train_range_["current"][1]]
             # the command range and unit the model was identified on (the closed loop's plant reads them)
             out["command_range"] = list(out["current_range"])
@@ -772,8 +731,8 @@ class BoucWenFitter(BaseEstimator):
         else:
             out["interpolation"] = ("linear in the scale-free parameters (yield force, viscous coefficients, kz, q) "
                                     "between levels; nearest level outside")
-            out["levels"] = [{"current": f.current, "parameters": _encode(f.model.to_dict()),
-                              "fit_parameters": _encode({p.name: p.value for p in f.parameterisation.params})}
+            out["levels"] = [{"current": f.current, "parameters": encode(f.model.to_dict()),
+                              "fit_parameters": encode({p.name: p.value for p in f.parameterisation.params})}
                              for f in self.fits_]
         return out
 
@@ -791,21 +750,17 @@ class BoucWenFitter(BaseEstimator):
         standard errors and the fit statistics from ``card.json`` when the folder has one (``result_``).
         :meth:`predict` and :meth:`score` work; the per-level fit objects (``fits_``) are not stored.
         """
-        model_dir = Path(model_dir)
-        simulator = load_model(model_dir)
-        d = read_json(model_dir / "parameters.json")
-        card_path = model_dir / "card.json"
-        card = read_json(card_path) if card_path.is_file() else {}
+        bw = BoucWenCard.read(model_dir)
+        simulator, d, card = bw.simulator(), bw.parameters, bw.card
         opts = {k: v for k, v in (card.get("estimator") or {}).items() if k in cls._get_param_names()}
         if "free" in opts:
             opts["free"] = tuple(opts["free"])
-        est = cls(**{**opts, "model": "spencer" if d["model_class"] == "SpencerBoucWen" else "classic",
-                     "mode": d["mode"]})
+        est = cls(**{**opts, "model": bw.model, "mode": bw.mode})
         est.model_ = simulator
         est.parameters_ = card.get("parameters") or (
-            {k: {"value": v} for k, v in _decode(d.get("fit_parameters", {})).items()})
+            {k: {"value": v} for k, v in decode(d.get("fit_parameters", {})).items()})
         est.model_parameters_ = card.get("model_parameters") or (
-            {k: {"value": v} for k, v in _decode(d.get("parameters", {})).items()})
+            {k: {"value": v} for k, v in decode(d.get("parameters", {})).items()})
         est.converged_ = bool(card.get("converged", True))
         est.result_ = BoucWenResult.from_card(est, card)
         return est
@@ -959,96 +914,6 @@ def _model_parameter_table(par: Parameterisation, theta: np.ndarray, cov: np.nda
         se_ac = math.sqrt(var_ac[m]) if known and np.isfinite(var_ac[m]) else None
         out[name] = {"value": float(p0[m]), "stderr": se, "stderr_autocorr": se_ac, "vary": vary, "note": note}
     return out
-
-
-def _encode(d: dict[str, float]) -> dict[str, Any]:
-    return {k: (float(v) if np.isfinite(v) else ("inf" if v > 0 else "-inf")) for k, v in d.items()}
-
-
-def _decode(d: dict[str, Any]) -> dict[str, float]:
-    return {k: float(v) if v is not None else float("inf") for k, v in d.items()}
-
-
-def load_model(model_dir: str | os.PathLike):
-    """The simulator stored in ``model_dir/parameters.json``.
-
-    Returns
-    -------
-    ClassicBoucWen, SpencerBoucWen or PerCurrentModel
-        Joint fits return the simulator; per-current fits a :class:`PerCurrentModel`.
-    """
-    path = Path(model_dir) / "parameters.json"
-    if not path.exists():
-        raise DataError(f"{model_dir}: no parameters.json; point at a folder written by `python -m sysid.fit "
-                        "bouc-wen`")
-    d = read_json(path)
-    if d.get("format") != FORMAT:
-        raise DataError(f"{path}: not a Bouc-Wen parameter file (format {d.get('format')!r}, expected {FORMAT!r})")
-    cls = {"ClassicBoucWen": ClassicBoucWen, "SpencerBoucWen": SpencerBoucWen}.get(d.get("model_class"))
-    if cls is None:
-        raise DataError(f"{path}: unknown model_class {d.get('model_class')!r}")
-    if d["mode"] == "joint":
-        return cls(**_decode(d["parameters"]))
-    return PerCurrentModel(cls, [lv["current"] for lv in d["levels"]],
-                           [cls(**_decode(lv["parameters"])) for lv in d["levels"]])
-
-
-def predict_frame(model_dir: str | os.PathLike, frame, mode: str | None = None, source: str = "<frame>",
-                  columns: dict[str, str] | None = None, units: dict[str, str] | None = None,
-                  current: float | None = None) -> tuple[str, np.ndarray]:
-    """Free-run force prediction for ``python -m sysid.predict``.
-
-    Parameters
-    ----------
-    model_dir : path-like
-        Folder holding ``parameters.json``.
-    frame : pandas.DataFrame
-        Input columns (default names ``t, x, v, i``; ``f`` is not needed).
-    mode : {None, 'free-run'}
-        Bouc-Wen models are simulators: only free-run prediction exists.
-    columns, units : dict, optional
-        Record field -> file column / unit (as for :func:`sysid.data.load_record`).
-    current : float, optional
-        Constant current [A] when the frame has no current column.
-
-    Returns
-    -------
-    ('f', ndarray)
-        Force in the unit of the frame's force column (``units['f']``, default N).
-    """
-    from sysid.data import derive_velocity, validate_arrays
-    from sysid.data.units import factor
-
-    if mode not in (None, "free-run"):
-        raise DataError(f"a Bouc-Wen model predicts free-run only (it simulates the force from the motion); "
-                        f"drop --mode {mode} or use --mode free-run")
-    columns = dict(columns or {})
-    units = dict(units or {})
-    data = {}
-    for fld in ("t", "x", "v", "i"):
-        col = columns.get(fld, fld)
-        if col in frame.columns:
-            data[fld] = frame[col].to_numpy(dtype=float) * factor(fld, units.get(fld, _SI[fld]), source=source)
-        elif fld in columns:
-            raise DataError(f"{source}: column '{col}' (mapped to '{fld}') not found; the file has columns "
-                            f"{', '.join(map(str, frame.columns[:12]))}")
-    for fld, what in (("t", "time"), ("x", "displacement")):
-        if fld not in data:
-            raise DataError(f"{source}: missing column '{fld}' ({what}); map it with --columns {fld}=NAME")
-    if "i" not in data:
-        if current is None:
-            raise DataError(f"{source}: missing column 'i' (commanded current); map it with --columns i=NAME")
-        data["i"] = np.full(data["x"].size, float(current))
-    validate_arrays(data, source=source)
-    if "v" not in data:
-        data["v"] = derive_velocity(data["t"], data["x"])
-    dt = float((data["t"][-1] - data["t"][0]) / (data["t"].size - 1))
-    model = load_model(model_dir)
-    f = model.force(dt, data["x"], data["v"], data["i"])
-    return "f", f / factor("f", units.get("f", "N"), source=source)
-
-
-_SI = {"t": "s", "x": "m", "v": "m/s", "f": "N", "i": "A"}
 
 
 def evaluate(predict: Callable[[DamperRecord], np.ndarray], records: Sequence[DamperRecord],

@@ -146,14 +146,14 @@ def _with_weights(model: Any, weights: list) -> Any:
 
 def _compare(card_dir: str, recs: Sequence[dict], output: str, m: int) -> dict[str, Any]:
     """A Bouc-Wen card scored on the same samples as the network (free run, from sample ``m``)."""
-    from sysid.formats import card_of
-    from sysid.identification.estimator import load_model as load_bouc_wen
+    from sysid.identification.bouc_wen_card import BoucWenCard
 
     if output != "f":
         raise DataError(f"--compare scores a Bouc-Wen force model; the output must be f, not {output!r}")
-    bw = load_bouc_wen(card_dir)
+    card = BoucWenCard.read(card_dir)
+    bw = card.simulator()
     preds = [np.asarray(bw.force(r["dt"], r["x"], r["v"], r["i"]), dtype=float) for r in recs]
-    own = (card_of(card_dir).get("metrics") or {}).get("validation") or {}
+    own = (card.card.get("metrics") or {}).get("validation") or {}
     return {"model": str(card_dir), "metrics": _metrics(recs, preds, output, m),
             "card_validation_nrmse": own.get("nrmse"), "card_validation_nrmse_pooled": own.get("nrmse_pooled"),
             "per_record": [{"record": r["name"], **_metrics([r], [p], output, m)} for r, p in zip(recs, preds,

@@ -73,8 +73,7 @@ def predict_frame(model_dir: str | Path, frame, mode: str | None = None, source:
 
 def _grey_box_model(model_dir: Path, grey: dict):
     """The Bouc-Wen simulator a grey-box network's folder carries (None for a folder from before it did)."""
-    from sysid._io import file_sha256
-    from sysid.identification.estimator import load_model
+    from sysid.identification.bouc_wen_card import BoucWenCard
 
     rel = grey.get("bouc_wen_parameters")
     if not rel:
@@ -83,8 +82,9 @@ def _grey_box_model(model_dir: Path, grey: dict):
     if not path.is_file():
         raise DataError(f"{path}: missing; the grey-box network needs the Bouc-Wen card it was trained with (copy "
                         "the whole network folder)")
+    card = BoucWenCard.read(path.parent)
     want = grey.get("bouc_wen_sha256")
-    if want and file_sha256(path) != want:
+    if want and card.sha256 != want:
         raise DataError(f"{path}: not the Bouc-Wen card the network was trained with (sha256 differs from the "
                         "card's); restore the folder or refit the network")
-    return load_model(path.parent)
+    return card.simulator()
