@@ -23,7 +23,8 @@ from sysid.control.controllers import (
     ViscousNNInverse,
 )
 from sysid.control.excitation import Harmonic, kanai_tajimi, paper_harmonic, sweep
-from sysid.control.kernel import DM_CLASSIC, exact_inverse_current
+from sysid.control.kernel import exact_inverse_current
+from sysid.control.kernel_layout import DM_CLASSIC
 from sysid.control.metrics import cycle_peak_rms
 from sysid.control.policy import MLPPolicy, policy_from_dict, policy_from_narx
 from sysid.control.simulate import ClosedLoop, Scenario, harmonic_scenario, random_scenario, simulate_solve_ivp

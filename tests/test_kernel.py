@@ -8,7 +8,8 @@ import pytest
 from sysid.control.calibration import calibrate
 from sysid.control.controllers import ConstantCurrent, ExactInverseFNS
 from sysid.control.excitation import paper_harmonic
-from sysid.control.kernel import DM_SPENCER, exact_inverse_current
+from sysid.control.kernel import exact_inverse_current
+from sysid.control.kernel_layout import DM_SPENCER
 from sysid.control.plant import Plant
 from sysid.control.simulate import ClosedLoop, harmonic_scenario, simulate_solve_ivp
 from sysid.models.bouc_wen import SpencerBoucWen, spencer_force
@@ -43,7 +44,7 @@ def test_fns_law_numba_equals_numpy_exactly():
 # ---------------------------------------------------------------------- the damper models in the kernel
 def test_kernel_parameter_slots_match_the_models():
     """The kernel's named slots of the damper vectors are the models' to_vector() order."""
-    from sysid.control import kernel as K
+    from sysid.control import kernel_layout as K
     from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 
     for cls, prefix in ((ClassicBoucWen, "BW_"), (SpencerBoucWen, "SP_")):

@@ -27,7 +27,8 @@ from sysid.control.controllers import (
 )
 from sysid.control.excitation import paper_harmonic
 from sysid.control.imperfections import Imperfections
-from sysid.control.kernel import LAW_VISCOUS, P_C, REAL_FORCE_ZOH, normal_stream
+from sysid.control.kernel import normal_stream
+from sysid.control.kernel_layout import LAW_VISCOUS, P_C, REAL_FORCE_ZOH
 from sysid.control.mismatch import DriftFactors, card_covariance, draw_drift, drift_plant
 from sysid.control.simulate import ClosedLoop, harmonic_scenario
 from sysid.evaluate import EvalConfig, evaluate

@@ -77,7 +77,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from sysid._errors import DataError
-from sysid.control.kernel import (
+from sysid.control.kernel_layout import (
     AMP_ENERGY,
     AMP_PEAK,
     LAW_FNS,

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sysid._errors import DataError
-from sysid.control.kernel import IM_DELAY, IM_DRIVER, IM_LEN, IM_SEED, MS_F, MS_STATE, MS_VD, MS_XD, N_MS_FIXED
+from sysid.control.kernel_layout import IM_DELAY, IM_DRIVER, IM_LEN, IM_SEED, MS_F, MS_STATE, MS_VD, MS_XD, N_MS_FIXED
 
 __all__ = ["MAX_DELAY", "Imperfections"]
 

@@ -36,7 +36,7 @@ from typing import Any
 
 from sysid._errors import DataError
 from sysid._io import read_json_object
-from sysid.control.kernel import DM_CLASSIC, DM_SPENCER
+from sysid.control.kernel_layout import DM_CLASSIC, DM_SPENCER
 from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 
 __all__ = ["PASSIVE_ON_LEVELS", "Plant", "as_plant", "load_plant"]

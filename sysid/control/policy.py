@@ -55,7 +55,8 @@ import numpy as np
 
 from sysid._errors import DataError
 from sysid._io import write_text
-from sysid.control.kernel import (
+from sysid.control.kernel import PackedPolicy
+from sysid.control.kernel_layout import (
     CH_F,
     CH_FMEAS,
     CH_V,
@@ -69,7 +70,6 @@ from sysid.control.kernel import (
     M_YSHIFT,
     TR_NONE,
     TRANSFORMS,
-    PackedPolicy,
 )
 from sysid.models.activations import CODES, act_np
 
@@ -460,7 +460,7 @@ class MLPPolicy:
 
     # ------------------------------------------------------------------ packing for the kernel
     def pack(self, dt: float, self_channel: int) -> PackedPolicy:
-        """Arrays consumed by the numba kernel (layout: :mod:`sysid.control.kernel`)."""
+        """Arrays consumed by the numba kernel (layout: :mod:`sysid.control.kernel_layout`)."""
         r = self.sample_ratio(dt)
         nf = self.n_features
         chan = np.empty(nf, dtype=np.int64)

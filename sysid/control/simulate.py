@@ -63,7 +63,8 @@ from sysid._errors import DataError
 from sysid.control.controllers import Controller
 from sysid.control.excitation import Excitation, Harmonic, SampledExcitation
 from sysid.control.imperfections import Imperfections
-from sysid.control.kernel import (
+from sysid.control.kernel import PackedPolicy, control_step, run_batch
+from sysid.control.kernel_layout import (
     CH_SELF_INV,
     CH_SELF_REF,
     CS_FDES,
@@ -122,9 +123,6 @@ from sysid.control.kernel import (
     X_OMEGA,
     X_PHASE,
     X_ROW,
-    PackedPolicy,
-    control_step,
-    run_batch,
 )
 from sysid.control.plant import Plant, as_plant
 from sysid.control.policy import MLPPolicy

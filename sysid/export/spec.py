@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from sysid._errors import DataError, SysidError
-from sysid.control.kernel import (
+from sysid.control.kernel_layout import (
     CH_F,
     CH_FMEAS,
     CH_SELF_INV,
@@ -45,7 +45,7 @@ __all__ = ["ControllerStep", "Feature", "Net", "NetworkStep", "controller_step",
 
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
-# closed-loop kernel history rows (sysid.control.kernel CH_*) -> buffer-row names of the controller
+# closed-loop kernel history rows (sysid.control.kernel_layout CH_*) -> buffer-row names of the controller
 _CHANNEL_NAMES = {CH_X: "x", CH_V: "v", CH_F: "f_des", CH_FMEAS: "f_meas", CH_SELF_INV: "i_cmd", CH_SELF_REF: "f_ref"}
 _MEASURED = (CH_X, CH_V, CH_FMEAS)  # the controller's inputs, in this order
 _UNITS = {"x": "m", "v": "m/s", "f_meas": "N", "f_des": "N", "i_cmd": "A", "f_ref": "m (force / gain)"}
