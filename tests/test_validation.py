@@ -25,7 +25,7 @@ from sysid.control import (
     with_force_history,
 )
 from sysid.control.simulate import harmonic_scenario
-from sysid.control.validation import (
+from sysid.design.validation import (
     VALIDATION_RATIOS,
     VALIDATION_SEEDS,
     InverseValidation,

@@ -26,7 +26,14 @@ import numpy as np
 
 from sysid._errors import DataError
 
-__all__ = ["cycle_peak_rms", "cycle_peaks", "response_names", "rms", "summarize"]
+__all__ = ["CAVEAT_REFERENCE_DEVIATION", "CAVEAT_SPREAD", "cycle_peak_rms", "cycle_peaks", "response_names", "rms",
+           "summarize"]
+
+#: a reference network whose force departs from the ideal law by more than this relative RMS on the loop's own
+#: trajectory does not realise the F+NS design (flagged by the evaluation and the reference card)
+CAVEAT_REFERENCE_DEVIATION = 0.5
+#: a per-cycle spread of the x5 peaks above this fraction of J means the response is not periodic
+CAVEAT_SPREAD = 0.2
 
 
 def cycle_peaks(t, y, period: float, t_start: float, n_cycles: int | None = None) -> np.ndarray:

@@ -38,8 +38,9 @@ harmonic training grid well and still leave the law on the trajectories the damp
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -48,13 +49,17 @@ from sysid._errors import DataError
 from sysid.control.calibration import calibrate
 from sysid.control.controllers import ExactInverseFNS, FNSNNInverse, ReferenceNNExactInverse
 from sysid.control.excitation import kanai_tajimi, sweep
+from sysid.control.metrics import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 from sysid.control.policy import MLPPolicy
 from sysid.control.simulate import ClosedLoop, harmonic_scenario, random_scenario
 from sysid.control.structure import ShearFrame, reference_frame
+from sysid.data import DamperRecord
 from sysid.models.reference import energy_amplitude, fns_force
+from sysid.networks.inverse import sample_rate
 
 __all__ = ["CAVEAT_REFERENCE_DEVIATION", "CAVEAT_SPREAD", "InverseValidation", "ReferenceValidation",
-           "VALIDATION_RATIOS", "VALIDATION_SEEDS", "law_deviation", "law_forces"]
+           "VALIDATION_RATIOS", "VALIDATION_SEEDS", "inverse_check", "law_deviation", "law_forces",
+           "validation_loop"]
 
 #: harmonic validation frequencies [omega / omega1]: at least 5% from the harmonic acceptance case (0.974 f1) and
 #: from every sweep point of the full and the quick protocol (0.8-1.4 f1; sysid.evaluate.acceptance_frequency_ratios)
@@ -152,13 +157,6 @@ class InverseValidation:
         return "the random records" if self.seeds else "the harmonics"
 
 
-#: a reference network whose force departs from the ideal law by more than this relative RMS on the loop's own
-#: trajectory does not realise the F+NS design (flagged by the evaluation and the reference card)
-CAVEAT_REFERENCE_DEVIATION = 0.5
-#: a per-cycle spread of the x5 peaks above this fraction of J means the response is not periodic
-CAVEAT_SPREAD = 0.2
-
-
 def law_forces(result: Any, g: float, omega1: float) -> tuple[np.ndarray, np.ndarray]:
     """Desired force and ideal F+NS force ``(g/2)(Ahat sgn(xdot) - x)`` [N] over a recorded run's window."""
     R = result.response
@@ -233,3 +231,30 @@ class ReferenceValidation(InverseValidation):
             "measure": "g x reference NN through the exact inverse vs the ideal F+NS law through the exact inverse",
             "cases": cases,
         }
+
+
+def validation_loop(records: Sequence[DamperRecord], *, frame: Any | None, plant: Any | None, damper: Any | None,
+                    command_range: tuple[float, float]) -> tuple[Any, float]:
+    """The closed-loop validation of inverse networks trained on ``records`` and their controller rate [Hz].
+
+    ``plant`` (a :class:`~sysid.control.Plant`) is the damper; else ``damper`` (a bare model) over
+    ``command_range``; the loop runs on ``frame`` (default the reference frame) at the records' sample rate.
+    """
+    if damper is None and plant is None:
+        raise DataError("the closed-loop check needs the damper the network drives: give --damper table1 or a "
+                        "Bouc-Wen model folder (python -m sysid.fit bouc-wen)")
+    fs = sample_rate(records)
+    if fs is None:
+        raise DataError("the training records have different sample rates; the closed loop runs at one controller "
+                        "rate: resample them to one rate first")
+    loop = (InverseValidation(frame, plant, dt=1.0 / fs) if plant is not None
+            else InverseValidation(frame, damper, command_range=command_range, dt=1.0 / fs))
+    return loop, fs
+
+
+def inverse_check(frame: Any | None, plant: Any | None, damper: Any | None) -> Callable[..., tuple[InverseValidation,
+                                                                                               float]]:
+    """The closed-loop check of :func:`sysid.networks.inverse.train_inverse` on ``frame`` with ``plant`` (or
+    the bare ``damper``): :func:`validation_loop` with these bound, called with the training records and
+    ``command_range``."""
+    return functools.partial(validation_loop, frame=frame, plant=plant, damper=damper)

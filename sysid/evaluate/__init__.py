@@ -17,7 +17,7 @@ Controllers (result keys)
                         level best on the harmonic case is reported beside it
 ``mr_viscous``          MR damper + inverse network tracking ``c xdot`` (the headline viscous ``c``)
 ``nn_mrc``              reference network -> inverse network -> MR damper; ``g`` (formula or exact) chosen on the
-                        validation excitations (:data:`~sysid.control.validation.VALIDATION_RATIOS` and
+                        validation excitations (:data:`~sysid.design.validation.VALIDATION_RATIOS` and
                         ``VALIDATION_SEEDS``, never the acceptance cases): the lower geometric mean of ``x5``
 ``ideal_fns``           ideal F+NS force, both calibrated ``g``; headline: lower harmonic ``x5``
 ``exact_inverse_fns``   MR damper + exact Bouc-Wen inverse tracking F+NS, both ``g``; headline: lower
@@ -68,7 +68,7 @@ from sysid.control.plant import Plant, as_plant
 from sysid.control.policy import MLPPolicy, policy_force_history, with_force_history
 from sysid.control.simulate import ClosedLoop, ScenarioResult, harmonic_scenario, random_scenario
 from sysid.control.structure import ShearFrame, reference_frame
-from sysid.control.validation import (
+from sysid.design.validation import (
     CAVEAT_REFERENCE_DEVIATION,
     CAVEAT_SPREAD,
     VALIDATION_RATIOS,
@@ -130,7 +130,7 @@ class EvalConfig:
         the robustness study).
     seed : int
         Seed of the random records (``seed .. seed + n_random - 1``; they must avoid the search validation's
-        seeds, :data:`~sysid.control.validation.VALIDATION_SEEDS`) and of the robustness study.
+        seeds, :data:`~sysid.design.validation.VALIDATION_SEEDS`) and of the robustness study.
     n_random : int
         Random records (>= 5 for the acceptance's mean and spread).
     n_sweep : int

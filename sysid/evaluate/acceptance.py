@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sysid.control.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
+from sysid.design.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 
 __all__ = ["ACCELERATION_NOTE", "PAPER_TABLE", "acceptance"]
 

@@ -43,7 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "damper's measured force, or auto: the better of the two in the closed-loop check "
                         "(recorded in the card; see sysid.control.policy)")
     p.add_argument("--closed-loop-check", action="store_true",
-                   help="also score the model in closed loop (sysid.control.validation) with --damper as the plant "
+                   help="also score the model in closed loop (sysid.design.validation) with --damper as the plant "
                         "on --frame")
     add_frame_option(p, "the frame of the closed-loop check")
     add_synthetic_option(p)
@@ -60,7 +60,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_stride_option(p, 2)
     p.add_argument("--closed-loop-check", action="store_true",
                    help="also check the network in closed loop, realised by the exact inverse of --damper on "
-                        "--frame (sysid.control.validation.ReferenceValidation)")
+                        "--frame (sysid.design.validation.ReferenceValidation)")
     p.add_argument("--fs", type=float, default=1000.0, metavar="HZ",
                    help="sample rate of the training motion: the rate the network runs at (default 1000)")
     add_frame_option(p, "the frame the controller is for (its first mode is f1 unless --f1; it carries the "
@@ -124,24 +124,29 @@ def loop_plant(spec: str | None, source: str, frame: str | None):
 
 def run_inverse(a: argparse.Namespace) -> int:
     """Train the inverse damper model and write its card (:func:`sysid.networks.inverse.train_inverse`)."""
+    from sysid.design.validation import inverse_check
     from sysid.networks.inverse import train_inverse
 
     _check_epochs(a)
     train, val, source = damper_records(a)
     damper, damper_desc = damper_model(a.damper, source)
-    plant, frame = loop_plant(a.damper, source, a.frame) if a.closed_loop_check else (None, None)
+    check = None
+    if a.closed_loop_check:
+        plant, frame = loop_plant(a.damper, source, a.frame)
+        check = inverse_check(frame, plant, damper)
     lm = _lm_kwargs(a, "inverse")
     hidden = lm.pop("hidden")
-    card = train_inverse(a.out, train, val, source=source, damper=damper, damper_desc=damper_desc, plant=plant,
-                         frame=frame, synthetic=a.synthetic, lags=a.lags, lag_step=a.lag_step, hidden=hidden,
+    card = train_inverse(a.out, train, val, source=source, damper=damper, damper_desc=damper_desc,
+                         synthetic=a.synthetic, lags=a.lags, lag_step=a.lag_step, hidden=hidden,
                          i_max=a.i_max, seed=a.seed, stride=a.stride, force_history=a.force_history,
-                         closed_loop_check=a.closed_loop_check, lm=lm)
+                         closed_loop=check, lm=lm)
     _print_metrics(a.out, card["metrics"])
     return 0
 
 
 def run_reference(a: argparse.Namespace) -> int:
     """Train the reference controller network and write its card (:func:`sysid.networks.reference.train_reference`)."""
+    from sysid.design.validation import ReferenceValidation
     from sysid.networks.reference import train_reference
 
     _check_epochs(a)
@@ -150,9 +155,10 @@ def run_reference(a: argparse.Namespace) -> int:
     lm = _lm_kwargs(a, "reference")
     hidden = lm.pop("hidden")
     plant, frame = loop_plant(a.damper, "files", a.frame)
+    check = ReferenceValidation(frame, plant, dt=1.0 / a.fs) if a.closed_loop_check else None
     card = train_reference(a.out, f1=a.f1, amplitudes=amps, ratios=ratios, cycles=a.cycles, lags=a.lags,
                            lag_step=a.lag_step, hidden=hidden, seed=a.seed, stride=a.stride,
-                           closed_loop_check=a.closed_loop_check, lm=lm, fs=a.fs, frame=frame, plant=plant)
+                           closed_loop=check, lm=lm, fs=a.fs, frame=frame)
     _print_metrics(a.out, card["metrics"])
     return 0
 

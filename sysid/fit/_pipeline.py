@@ -6,7 +6,7 @@ Stages (each one a CLI command of its own, run in-process):
 2. ``bouc-wen-utfsm_mts``  Spencer fit of the real UTFSM campaign, validated on the earthquake record
    (and ``bouc-wen-utfsm_mts-per-current``: one Spencer model per current level)
 3. ``inverse-rotary_mr``   inverse damper network, chosen by a small optuna search scored in closed loop on
-                           validation excitations (:mod:`sysid.control.validation`); the full run retrains the
+                           validation excitations (:mod:`sysid.design.validation`); the full run retrains the
                            chosen settings with two more seeds
 4. ``inverse-utfsm_mts``   inverse network of the real damper, trained on records simulated from the stage-2
                            model (the campaign mixes 1 ms and 5 ms records and holds no command changes),

@@ -54,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--damper", default=None, help="damper for the inverse model's force-tracking score")
     p.add_argument("--objective", default="force-tracking", choices=["force-tracking", "closed-loop"],
                    help="inverse: score trials by offline force tracking on the validation records (default) "
-                        "or in closed loop on the reference frame (sysid.control.validation); closed-loop also "
+                        "or in closed loop on the reference frame (sysid.design.validation); closed-loop also "
                         "searches the force history the network reads in the loop (desired or measured). "
                         "reference: offline NRMSE (default) or the closed-loop deviation from the F+NS law")
     add_stride_option(p, 4, " (inverse)")

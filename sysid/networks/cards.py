@@ -160,7 +160,7 @@ def closed_loop_md(closed: dict[str, Any]) -> str:
     if v is None:
         return text + " No closed-loop check was run (`--closed-loop-check`)."
     rows = [(c["excitation"], 1e3 * c["x5"], 1e3 * c["x5_exact_inverse"], c["ratio"], _scored(c)) for c in v["cases"]]
-    return (text + "\n\nClosed-loop validation (`sysid.control.validation`): the reference frame with the MR "
+    return (text + "\n\nClosed-loop validation (`sysid.design.validation`): the reference frame with the MR "
             f"damper, the ideal F+NS law at g = {v['g']:.0f} N/m realised by this network vs by the exact "
             "Bouc-Wen inverse, on excitations that are not the acceptance cases of `sysid.evaluate`. "
             f"Score (mean ratio over {v.get('scored_on', 'the excitations')}): **{v['score']:.4g}**, worst "
@@ -168,7 +168,7 @@ def closed_loop_md(closed: dict[str, Any]) -> str:
             + md_table(["excitation", "x5 network [mm]", "x5 exact inverse [mm]", "ratio", "scored"], rows))
 
 
-#: why the searches score the random validation records only (sysid.control.validation)
+#: why the searches score the random validation records only (sysid.design.validation)
 _SCORE_NOTE = (" The harmonics, outside the band the acceptance covers, are reported: they move the frame far less "
                "than the acceptance cases and rank networks poorly.")
 
@@ -179,7 +179,7 @@ def _scored(case: dict[str, Any]) -> str:
 
 def reference_closed_loop_md(v: dict[str, Any]) -> str:
     """The reference card's "Closed loop" section, with its verdict."""
-    from sysid.control.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
+    from sysid.control.metrics import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 
     rows = [(c["excitation"], 1e3 * c["x5"], 1e3 * c["x5_ideal_law"], c["ratio"], c["law_deviation"],
              "-" if c["spread"] is None else c["spread"], _scored(c)) for c in v["cases"]]
@@ -191,7 +191,7 @@ def reference_closed_loop_md(v: dict[str, Any]) -> str:
                f"{100 * CAVEAT_REFERENCE_DEVIATION:.0f}% and {100 * CAVEAT_SPREAD:.0f}%): an NN-MRC built on it "
                "realises another, unplanned controller. Retrain (another --seed, --lag-step) or search "
                "(`tune reference`).")
-    return ("Closed-loop check (`sysid.control.validation.ReferenceValidation`): the reference frame with the MR "
+    return ("Closed-loop check (`sysid.design.validation.ReferenceValidation`): the reference frame with the MR "
             f"damper, g = {v['g']:.0f} N/m x this network realised by the exact Bouc-Wen inverse, against the ideal "
             "F+NS law through the same inverse, on excitations that are not the acceptance cases of "
             "`sysid.evaluate`. Law deviation: relative RMS of the network's force against (g/2)(Ahat sgn(xdot) - x) "

@@ -9,7 +9,7 @@ the validation motion and the force it yields is compared with the measured forc
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +22,7 @@ from sysid.metrics import regression_metrics
 from sysid.models.narx import NARXRegressor
 
 __all__ = ["INPUTS", "evaluate_inverse", "fit_inverse", "inverse_records", "inverse_training_records",
-           "inverse_verdict", "make_inverse_model", "sample_rate", "synthetic_records", "train_inverse",
-           "validation_loop"]
+           "inverse_verdict", "make_inverse_model", "sample_rate", "synthetic_records", "train_inverse"]
 
 INPUTS = ("v", "f")
 
@@ -130,7 +129,7 @@ def evaluate_inverse(model: NARXRegressor, records: Sequence[DamperRecord], damp
 def inverse_verdict(metrics: Mapping[str, Any], closed: Mapping[str, Any]) -> dict[str, Any]:
     """Whether the inverse network is fit for control, with the reasons (the card's verdict).
 
-    The deciding test is the closed loop (``closed["validation"]``, :class:`~sysid.control.validation.
+    The deciding test is the closed loop (``closed["validation"]``, :class:`~sysid.design.validation.
     InverseValidation`): fit when the top-floor response with the network tracking the F+NS law is at most
     :data:`FIT_FOR_CONTROL_RATIO` times the one with the exact model inverse. Offline figures on independent
     records (current error over the command range, saturated predictions) add warnings; without a closed-loop
@@ -254,27 +253,6 @@ def inverse_training_records(records: Sequence[DamperRecord], damper: Any, comma
                              duration=20.0, seed=seed, command=command_kind(records)) + varying
 
 
-def validation_loop(records: Sequence[DamperRecord], *, frame: Any | None, plant: Any | None, damper: Any | None,
-                    command_range: tuple[float, float]) -> tuple[Any, float]:
-    """The closed-loop validation of inverse networks trained on ``records`` and their controller rate [Hz].
-
-    ``plant`` (a :class:`~sysid.control.Plant`) is the damper; else ``damper`` (a bare model) over
-    ``command_range``; the loop runs on ``frame`` (default the reference frame) at the records' sample rate.
-    """
-    from sysid.control.validation import InverseValidation
-
-    if damper is None and plant is None:
-        raise DataError("the closed-loop check needs the damper the network drives: give --damper table1 or a "
-                        "Bouc-Wen model folder (python -m sysid.fit bouc-wen)")
-    fs = sample_rate(records)
-    if fs is None:
-        raise DataError("the training records have different sample rates; the closed loop runs at one controller "
-                        "rate: resample them to one rate first")
-    loop = (InverseValidation(frame, plant, dt=1.0 / fs) if plant is not None
-            else InverseValidation(frame, damper, command_range=command_range, dt=1.0 / fs))
-    return loop, fs
-
-
 def fit_inverse(train: Sequence[DamperRecord], val: Sequence[DamperRecord] = (), *, lags: int = 3,
                 lag_step: int = 1, hidden: Sequence[int] = (10,), i_max: float | None = None, seed: int = 0,
                 early_stop_fraction: float = 0.15, **lm: Any):
@@ -318,11 +296,11 @@ def fit_inverse(train: Sequence[DamperRecord], val: Sequence[DamperRecord] = (),
 
 def train_inverse(out: str | Path, train: Sequence[DamperRecord], val: Sequence[DamperRecord] = (),
                   test: Sequence[DamperRecord] = (), *, source: str = "files", damper: Any | None = None,
-                  damper_desc: str | None = None, plant: Any | None = None, frame: Any | None = None,
+                  damper_desc: str | None = None,
                   synthetic: int = 0, lags: int = 3, lag_step: int = 1, hidden: Sequence[int] = (10,),
                   i_max: float | None = None, seed: int = 0, stride: int = 4, force_history: str = "desired",
-                  closed_loop_check: bool = False, lm: Mapping[str, Any] | None = None, search: Any | None = None,
-                  ) -> dict[str, Any]:
+                  closed_loop: Callable[..., tuple[Any, float]] | None = None, lm: Mapping[str, Any] | None = None,
+                  search: Any | None = None) -> dict[str, Any]:
     """Train the inverse damper model, score it, and write its model folder and card atomically to ``out``.
 
     Parameters
@@ -334,12 +312,8 @@ def train_inverse(out: str | Path, train: Sequence[DamperRecord], val: Sequence[
     source : str
         Name of the data source for the card (a bundled campaign or ``"files"``).
     damper : object with ``force(dt, x, v, i)``, optional
-        Damper model the predicted current drives for the force-tracking metrics (and the closed-loop
-        check's plant when no ``plant`` is given); ``damper_desc`` describes it in the card.
-    plant : sysid.control.Plant, optional
-        The closed-loop check's damper with its command range (default ``damper`` over the records' range).
-    frame : sysid.control.ShearFrame, optional
-        The closed-loop check's frame (default the reference frame).
+        Damper model the predicted current drives for the force-tracking metrics; ``damper_desc`` describes
+        it in the card.
     synthetic : int
         Train on this many records simulated from ``damper`` (broadband motion, random command: see
         :func:`inverse_training_records`) plus the measured records whose command changes; 0: on ``train``.
@@ -349,9 +323,12 @@ def train_inverse(out: str | Path, train: Sequence[DamperRecord], val: Sequence[
         Train on every ``stride``-th regressor row.
     force_history : {"desired", "measured", "auto"}
         What the past force lags read in the closed loop (recorded in the card); ``"auto"`` (with
-        ``closed_loop_check``) takes the one with the better closed-loop validation score.
-    closed_loop_check : bool
-        Also score the network in the closed loop (:class:`sysid.control.validation.InverseValidation`).
+        ``closed_loop``) takes the one with the better closed-loop validation score.
+    closed_loop : callable, optional
+        Also score the network in the closed loop: called as ``closed_loop(records, command_range=(lo, hi))``
+        with the training records and the network's command range [A], it returns the validation (an object
+        whose ``evaluate(policy, i_max=...)`` gives the score record) and the controller rate [Hz];
+        :func:`sysid.design.validation.inverse_check` builds it for a frame and a plant.
     lm : mapping, optional
         Trainer options (``epochs``, ``mu``, ``max_fail``, ``regularization``, ``l2``, ``activation``,
         ``normalize``, ``device``, ``callback``).
@@ -388,14 +365,14 @@ def train_inverse(out: str | Path, train: Sequence[DamperRecord], val: Sequence[
     for name, recs in (("train", fit_part), ("early_stop", stop_part), ("validation", val), ("test", test)):
         if recs:
             metrics[name], rows[name] = evaluate_inverse(model, recs, damper, command_range=crange)
-    if force_history == "auto" and not closed_loop_check:
+    if force_history == "auto" and closed_loop is None:
         raise DataError("--force-history auto chooses by the closed-loop check: add --closed-loop-check (or give "
                         "desired or measured)")
     closed: dict[str, Any] = {"force_history": force_history}
-    if closed_loop_check:
+    if closed_loop is not None:
         from sysid.control import policy_from_narx, with_force_history
 
-        loop, fs = validation_loop(fit_records, frame=frame, plant=plant, damper=damper, command_range=crange)
+        loop, fs = closed_loop(fit_records, command_range=crange)
         histories = ("desired", "measured") if force_history == "auto" else (force_history,)
         scored = {h: loop.evaluate(with_force_history(policy_from_narx(model, name="inverse", dt=1.0 / fs), h),
                                    i_max=float(model.clip[1])) for h in histories}

@@ -162,10 +162,10 @@ def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Seq
                     1e-3, 2.5e-3, 4e-3, 6e-3, 8e-3, 10e-3), ratios: Sequence[float] = (0.8, 0.9, 1.0, 1.1, 1.2, 1.3,
                                                                                         1.4),
                     cycles: float = 1.0, lags: int = 5, lag_step: int = 1, hidden: Sequence[int] = (10, 10),
-                    seed: int = 0, stride: int = 2, closed_loop_check: bool = False,
+                    seed: int = 0, stride: int = 2, closed_loop: Any | None = None,
                     lm: Mapping[str, Any] | None = None, search: Any | None = None,
                     search_validation: Sequence[dict[str, Any]] | None = None, fs: float = 1000.0,
-                    frame: Any | None = None, plant: Any | None = None) -> dict[str, Any]:
+                    frame: Any | None = None) -> dict[str, Any]:
     """Train the reference controller network, verify it, and write its model folder and card to ``out``.
 
     Parameters
@@ -183,17 +183,18 @@ def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Seq
         See :func:`fit_reference`.
     stride : int
         Train on every ``stride``-th regressor row.
-    closed_loop_check : bool
-        Also check the network in the closed loop (:class:`sysid.control.validation.ReferenceValidation`).
+    closed_loop : object, optional
+        Also check the network in the closed loop: an object whose ``evaluate(policy)`` gives the validation
+        record, at the network's rate ``fs`` (:class:`sysid.design.validation.ReferenceValidation` on the
+        check's frame and damper).
     lm : mapping, optional
         Trainer options (``epochs``, ``mu``, ``max_fail``, ``activation``, ``callback``...).
     search : SearchInfo, optional
         The search that chose these settings; ``search_validation`` its validation records (scored in the card).
     fs : float
         Sample rate [Hz] of the training motion: the rate the network runs at in the loop.
-    frame, plant : optional
-        The closed-loop check's frame (:class:`~sysid.control.ShearFrame`) and damper
-        (:class:`~sysid.control.Plant`); default the reference frame with the paper's Table 1 damper.
+    frame : ShearFrame, optional
+        The frame whose first mode gives the default ``f1`` (:class:`~sysid.control.ShearFrame`).
 
     Returns
     -------
@@ -237,12 +238,10 @@ def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Seq
     if search is not None:
         extra["search"] = search.summary
     closed = None
-    if closed_loop_check:
+    if closed_loop is not None:
         from sysid.control import policy_from_narx
-        from sysid.control.validation import ReferenceValidation
 
-        closed = ReferenceValidation(frame, plant, dt=1.0 / fs).evaluate(
-            policy_from_narx(model, name="reference", dt=1.0 / fs))
+        closed = closed_loop.evaluate(policy_from_narx(model, name="reference", dt=1.0 / fs))
         extra["closed_loop"] = {"validation": closed}
     card = network_card(model, "reference", metrics, extra=extra,
                         provenance=provenance(seed, [HashedSeries(r) for r in train]))

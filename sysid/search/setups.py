@@ -89,7 +89,7 @@ def inverse_setup(train: Sequence[Any], val: Sequence[Any], test: Sequence[Any],
                   seed: int = 0) -> SearchSetup:
     """The inverse-model search: offline force tracking on ``val`` or the closed-loop score.
 
-    ``objective="closed-loop"`` scores each trial by :class:`sysid.control.validation.InverseValidation` (the
+    ``objective="closed-loop"`` scores each trial by :class:`sysid.design.validation.InverseValidation` (the
     x5 ratio against the exact inverse) and also searches the force history the network reads in the loop,
     with ``plant`` (default ``damper`` over the records' command range) on ``frame``. ``synthetic > 0`` trains
     every trial on records simulated from ``damper`` plus the measured records whose command changes
@@ -105,7 +105,7 @@ def inverse_setup(train: Sequence[Any], val: Sequence[Any], test: Sequence[Any],
         train = inverse_training_records(measured, damper, crange, n_synthetic=synthetic, seed=seed)
     closed_loop = objective == "closed-loop"
     if closed_loop:
-        from sysid.networks.inverse import validation_loop
+        from sysid.design.validation import inverse_check, validation_loop
 
         validation, fs = validation_loop(train, frame=frame, plant=plant, damper=damper, command_range=crange)
 
@@ -126,13 +126,14 @@ def inverse_setup(train: Sequence[Any], val: Sequence[Any], test: Sequence[Any],
 
     def write_best(p: dict[str, Any], info: SearchInfo, out: Path, *, seed: int, lm: dict[str, Any]):
         return train_inverse(out, measured, val, test, source=source, damper=damper, damper_desc=damper_desc,
-                             plant=plant, frame=frame, synthetic=synthetic,
+                             synthetic=synthetic,
                              lags=p["lags"], lag_step=p["lag_step"], hidden=hidden_from(p), seed=seed,
                              stride=stride, force_history=p.get("force_history", "desired"),
-                             closed_loop_check=closed_loop, lm=_network(p, **lm), search=info)
+                             closed_loop=inverse_check(frame, plant, damper) if closed_loop else None,
+                             lm=_network(p, **lm), search=info)
 
     if closed_loop:
-        metric = "closed-loop x5 ratio to the exact inverse (sysid.control.validation)"
+        metric = "closed-loop x5 ratio to the exact inverse (sysid.design.validation)"
     else:
         metric = "force-tracking NRMSE" if damper is not None else "current NRMSE"
     return SearchSetup("inverse_closed_loop" if closed_loop else "inverse", fit, score, metric, source, write_best)
@@ -156,7 +157,7 @@ def reference_setup(*, f1: float | None = None, objective: str = "offline", stri
     val = random_harmonic(f1, 8, seed=seed + 101, cycles=2.0, prefix="searchval", fs=fs)
     closed_loop = objective == "closed-loop"
     if closed_loop:
-        from sysid.control.validation import ReferenceValidation
+        from sysid.design.validation import ReferenceValidation
 
         validation = ReferenceValidation(frame, plant, dt=1.0 / fs)
 
@@ -175,10 +176,10 @@ def reference_setup(*, f1: float | None = None, objective: str = "offline", stri
 
     def write_best(p: dict[str, Any], info: SearchInfo, out: Path, *, seed: int, lm: dict[str, Any]):
         return train_reference(out, f1=f1_given, lags=p["lags"], lag_step=p["lag_step"], hidden=hidden_from(p),
-                               seed=seed, stride=stride, closed_loop_check=closed_loop, lm=_network(p, **lm),
-                               search=info, search_validation=val, fs=fs, frame=frame, plant=plant)
+                               seed=seed, stride=stride, closed_loop=validation if closed_loop else None,
+                               lm=_network(p, **lm), search=info, search_validation=val, fs=fs, frame=frame)
 
-    metric = ("closed-loop law deviation (mean over the validation excitations, sysid.control.validation)"
+    metric = ("closed-loop law deviation (mean over the validation excitations, sysid.design.validation)"
               if closed_loop else "NRMSE of f/g on random harmonic points")
     return SearchSetup("reference", fit, score, metric, "reference-frame", write_best)
 
