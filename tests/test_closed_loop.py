@@ -17,6 +17,7 @@ from sysid.control.controllers import (
     ClippedOptimal,
     ConstantCurrent,
     ExactInverseFNS,
+    HeavisideFNS,
     IdealFNS,
     NoDamper,
     PassiveViscous,
@@ -218,6 +219,19 @@ def test_clipped_optimal_only_switches_on_when_dissipative_and_larger(loop):
     # i = i_max H((f_c - f) f): on only when the desired force has the damper force's sign and exceeds it
     assert np.all((R.force_des[on] - R.force[on]) * R.force[on] > 0)
     assert np.all(R.force_des[on] * R.force[on] > 0)
+
+
+def test_heaviside_fns_switches_on_exactly_when_the_missing_force_has_the_damper_force_sign(loop, cal):
+    """i = i_max H((f_des - f) f) with the F+NS f_des and no inverse; it damps the harmonic case against 0 A."""
+    ctl = HeavisideFNS(g=cal.g_opt_formula)
+    R = loop.simulate(ctl, kanai_tajimi(20.0, seed=1)).response
+    on = (R.force_des - R.force) * R.force > 0
+    assert on.any() and (~on).any()
+    assert np.array_equal(R.current, np.where(on, loop.plant.on, loop.plant.off))
+    exc = paper_harmonic()
+    x5 = [r.metrics()["x5"] for r in loop.run([harmonic_scenario(c, exc, n_transient=50, n_measure=6)
+                                               for c in (ctl, ConstantCurrent(current=loop.plant.off))])]
+    assert x5[0] < 0.5 * x5[1]
 
 
 def test_fns_desired_force_is_always_dissipative(loop, cal):

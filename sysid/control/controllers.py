@@ -15,6 +15,7 @@ ExactInverseFNS        F+NS                        MR damper, exact Bouc-Wen inv
 ExactInverseViscous    f = c xdot                  MR damper, exact inverse (diagnostic)
 FNSNNInverse           F+NS                        MR damper, inverse network (diagnostic: inverse-net error)
 ClippedOptimal         f_c = -K s (LQR)            MR damper, on/off i = i_on H((f_c - f) f)  (Dyke 1996)
+HeavisideFNS           F+NS                        MR damper, on/off i = i_on H((f_des - f) f), no inverse model
 =====================  ==========================  ===========================================================
 
 :class:`ReferenceNNExactInverse` (the reference network's force through the exact inverse) is the
@@ -62,6 +63,10 @@ frame (:meth:`ClippedOptimal.lqr`), with full-state feedback of the relative flo
 velocities (an idealised measurement: no Kalman filter, no noise; it bounds what LQG clipping could do),
 and ``i = i_max`` (default the top of the range) when ``(f_c - f) f > 0`` (the damper force ``f`` is
 measured), else ``i_off``.
+
+The Heaviside rule (:class:`HeavisideFNS`) is the same on/off switching tracking the F+NS desired force
+instead of an LQR force: ``i = i_max`` when ``(f_des - f) f > 0`` with the measured damper force ``f``, else
+``i_off``; it needs no inverse model of the damper.
 
 All controllers sample at the closed loop's controller interval (1 kHz by default) and hold their command
 (zero-order hold); only :class:`PassiveViscous` acts continuously, as the passive device it models.
@@ -114,6 +119,7 @@ __all__ = [
     "ExactInverseFNS",
     "ExactInverseViscous",
     "FNSNNInverse",
+    "HeavisideFNS",
     "IdealFNS",
     "NNMRC",
     "NoDamper",
@@ -558,3 +564,19 @@ class ClippedOptimal(Controller):
         off = "the bottom" if self.i_min is None else f"{self.i_min:g} {unit}"
         on = "the top" if self.i_max is None else f"{self.i_max:g} {unit}"
         return f"clipped-optimal (LQR full state{rr}), i in {{{off}, {on}}} of the command range"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class HeavisideFNS(_FNSLaw):
+    """MR damper switched on and off to track the F+NS force, with no inverse model (Heaviside rule).
+
+    ``i = i_max H((f_des - f) f)``: ``i_max`` [A] (default the top of the plant's command range) when the
+    measured damper force ``f`` [N] has the sign of the force still missing, ``f_des - f``, else the off level;
+    ``f_des`` is the F+NS law (fields of :class:`IdealFNS`). The switching of :class:`ClippedOptimal` with the
+    F+NS desired force in place of ``-K s``.
+    """
+
+    i_max: float | None = None
+    name: str = "heaviside_fns"
+    realisation: ClassVar[int] = REAL_MR_CLIPPED
+    description: ClassVar[str] = "MR on/off (Heaviside) tracking F+NS, g = {g:.0f} N/m, Ahat: {amplitude}"

@@ -35,7 +35,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "--quick)")
     ap.add_argument("--plant-card", metavar="DIR", default=None,
                     help="Bouc-Wen card whose parameter covariance the mismatch plants are drawn from (default: the "
-                         "plant's own card; for table1 reports/bouc-wen-rotary_mr, the fit to data Table 1 generated)")
+                         "plant's own card; for table1 reports/bouc-wen-rotary_mr, the fit to data Table 1 generated, "
+                         "in the working directory or beside --out)")
+    ap.add_argument("--include", metavar="KEY", nargs="+", default=[],
+                    help="controllers of the registry outside the default set to evaluate too (e.g. heaviside_fns)")
     ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
     return ap
 
@@ -53,6 +56,8 @@ def _command(args: argparse.Namespace, seed: int) -> str:
         parts.append("--robustness")
     if args.plant_card:
         parts += ["--plant-card", args.plant_card]
+    if args.include:
+        parts += ["--include", *args.include]
     if args.damper != "table1":
         parts += ["--damper", args.damper]
     if args.frame != "reference":
@@ -65,7 +70,7 @@ def _run(args: argparse.Namespace) -> int:
     from sysid._errors import SysidError
     from sysid.control.frames import resolve_frame
     from sysid.control.plant import load_plant
-    from sysid.evaluate import EvalConfig, evaluate, load_models, plant_covariance
+    from sysid.evaluate import EvalConfig, evaluate, load_models, plant_covariance, resolve_plant_card
     from sysid.evaluate._report import write_report
 
     t0 = time.perf_counter()
@@ -77,11 +82,13 @@ def _run(args: argparse.Namespace) -> int:
                          f"network per inverse network, paired in order")
     plant = load_plant(args.damper)
     resolve_frame(args.frame, plant)  # refuse a bad --damper or --frame before loading the networks
+    card = resolve_plant_card(plant, args.plant_card, out=args.out)
     if args.robustness:
-        plant_covariance(plant, args.plant_card)  # and a missing covariance
+        plant_covariance(plant, card)  # and a missing covariance
     pairs = [load_models(i, r) for i, r in zip(inv_dirs, ref_dirs, strict=True)]
     res, responses = evaluate([p[0] for p in pairs], [p[1] for p in pairs], config=cfg, damper=plant,
-                              frame=args.frame, plant_card=args.plant_card, log=print)
+                              frame=args.frame, plant_card=card, include=args.include,
+                              log=print)
     res["meta"]["timings_s"]["total_s"] = time.perf_counter() - t0
     res["meta"]["command"] = _command(args, cfg.seed)
     res = write_report(res, responses, args.out)

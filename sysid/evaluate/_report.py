@@ -8,22 +8,11 @@ from typing import Any
 import numpy as np
 
 from sysid._io import write_json, write_text
+from sysid.control.registry import labels
 from sysid.report import fmt, md_table, save_figure
 
-LABELS = {
-    "passive_viscous": "Passive viscous (ideal)",
-    "passive_off": "Passive-off (MR, off command)",
-    "passive_on": "Passive-on (MR, tuned current)",
-    "mr_viscous": "Viscous with MR (inverse NN)",
-    "nn_mrc": "NN-MRC",
-    "ideal_fns": "Ideal F+NS force",
-    "exact_inverse_fns": "MR + exact inverse, F+NS",
-    "clipped_optimal": "Clipped-optimal (LQR)",
-    "exact_inverse_viscous": "MR + exact inverse, viscous (diagnostic)",
-    "fns_nn_inverse": "MR + inverse NN, ideal F+NS law (diagnostic)",
-    "reference_exact_inverse": "MR + exact inverse, reference NN law (diagnostic)",
-    "nn_mrc_other_history": "NN-MRC, inverse fed the other force history (diagnostic)",
-}
+#: result key -> figure label, from the registry
+LABELS = labels()
 
 
 def _mm(v):

@@ -47,6 +47,7 @@ from sysid.control.controllers import Controller
 from sysid.control.excitation import Harmonic
 from sysid.control.imperfections import Imperfections
 from sysid.control.mismatch import CardCovariance, draw_drift
+from sysid.control.registry import entries
 from sysid.control.simulate import ClosedLoop, harmonic_scenario
 
 __all__ = ["CONTROLLERS", "SCENARIOS", "RobustnessConfig", "RobustnessPlan", "plan_robustness", "run_robustness",
@@ -55,11 +56,11 @@ __all__ = ["CONTROLLERS", "SCENARIOS", "RobustnessConfig", "RobustnessPlan", "pl
 #: scenario keys, in report order
 SCENARIOS = ("mismatch", "drift", "noise_1pct", "noise_3pct", "noise_5pct", "delay_1", "delay_2", "delay_3", "driver",
              "realistic")
-#: controllers of the study (result keys of the evaluation)
-CONTROLLERS = ("nn_mrc", "exact_inverse_fns", "clipped_optimal", "passive_on", "passive_viscous")
+#: controllers of the study (result keys of the evaluation): the registry's entries with a place in it, in order
+CONTROLLERS = tuple(e.key for e in sorted((e for e in entries() if e.robustness is not None),
+                                          key=lambda e: e.robustness))
 _NOISE = {"noise_1pct": 0.01, "noise_3pct": 0.03, "noise_5pct": 0.05}
 _DELAY = {"delay_1": 1, "delay_2": 2, "delay_3": 3}
-_UNAFFECTED = ("passive_viscous",)
 
 
 @dataclass(frozen=True)
@@ -122,6 +123,11 @@ def summarise(ratios: np.ndarray) -> dict[str, Any]:
             "share_at_or_below_085": float(np.mean(r <= 0.85)), "n_diverged": int((~ok).sum())}
 
 
+def _unaffected(controller: Controller) -> bool:
+    """An ideal passive device (no sensor, no command, no MR damper): nothing the study varies reaches it."""
+    return not controller.uses_damper and not controller.reads_sensors
+
+
 def _seeds(rng: np.random.Generator, n: int) -> list[int]:
     return [int(s) for s in rng.integers(0, 2**53, size=n)]
 
@@ -160,7 +166,7 @@ def plan_robustness(loop: ClosedLoop, controllers: dict[str, Controller], excita
     if missing:
         raise DataError(f"robustness: no controller for {', '.join(missing)}")
     model = loop.damper
-    sim = [k for k in CONTROLLERS if k not in _UNAFFECTED]
+    sim = [k for k in CONTROLLERS if not _unaffected(controllers[k])]
     ss = np.random.SeedSequence(int(cfg.seed))
     r_mis, r_drift, r_noise, r_real_pl, r_real_noise = (np.random.default_rng(s) for s in ss.spawn(5))
     n = int(cfg.n_plants)
@@ -261,7 +267,7 @@ def run_robustness(loop: ClosedLoop, controllers: dict[str, Controller], excitat
     for scen in SCENARIOS:
         summary[scen], samples[scen] = {}, {}
         for k in CONTROLLERS:
-            if k in _UNAFFECTED:
+            if _unaffected(controllers[k]):
                 xs = np.array([viscous_x5])
                 labs = ["not affected (ideal passive device)"]
             else:

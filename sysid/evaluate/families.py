@@ -1,0 +1,118 @@
+"""The controller families of one evaluation, built from the registry (:mod:`sysid.control.registry`).
+
+A family is one registry entry in this run: its variants (calibrations, grids), its transient and, once the
+cases have run, its headline variant picked by the entry's :class:`~sysid.control.registry.Headline` rule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from sysid._errors import SysidError
+from sysid.control.calibration import Calibration
+from sysid.control.controllers import Controller
+from sysid.control.kernel_layout import REAL_MR_CONST
+from sysid.control.plant import Plant
+from sysid.control.policy import MLPPolicy
+from sysid.control.registry import ControllerEntry, Headline, VariantContext, entries
+from sysid.control.structure import ShearFrame
+
+if TYPE_CHECKING:
+    from sysid.evaluate.protocol import EvalConfig
+
+__all__ = ["Family", "build_families", "choose_headlines"]
+
+
+@dataclass
+class Family:
+    """One controller in this run: its registry entry, variants and transient [cycles]; ``headline`` once chosen.
+
+    ``key`` is the entry's key, or ``{key}_pair{k}`` for the entry evaluated with the k-th network pair;
+    ``record`` keeps the harmonic responses (never for the extra pairs); ``info`` holds the entry's extra fields.
+    """
+
+    key: str
+    entry: ControllerEntry
+    variants: dict[str, Controller]
+    n_transient: int
+    record: bool
+    headline: str | None = None  # chosen after the cases have run
+    info: dict = field(default_factory=dict)
+
+    @property
+    def rule(self) -> Headline:
+        """The entry's headline rule."""
+        return self.entry.headline
+
+
+def _family(key: str, e: ControllerEntry, ctx: VariantContext, cfg: EvalConfig, record: bool) -> Family | None:
+    variants = e.variants(ctx)
+    if not variants:
+        return None
+    # the constant-current MR cases are lightly damped near their locked resonance: a longer transient
+    nt = cfg.n_transient_mr_const if e.cls.realisation == REAL_MR_CONST else cfg.n_transient
+    return Family(key, e, variants, nt, record, info=e.info(ctx) if e.info is not None else {})
+
+
+def build_families(cal: Calibration, frame: ShearFrame, plant: Plant, pairs: Sequence[tuple[MLPPolicy, MLPPolicy]],
+                   cfg: EvalConfig, currents: tuple[float, ...],
+                   include: Sequence[str] = ()) -> tuple[dict[str, Family], dict[str, Family], dict[str, Family]]:
+    """The main families, the diagnostics and the per-pair families (``{key}_pair{k}``, pairs 2 onwards) of the
+    evaluated registry entries (the default ones and those in ``include``), in report order.
+
+    ``currents`` is the passive-on grid [A or V] (:func:`~sysid.evaluate.protocol.passive_on_grid`).
+    """
+    inverse, reference = pairs[0]
+    ctx = VariantContext(cal, frame, plant, inverse, reference, cfg.amplitude, currents, tuple(cfg.clip_r),
+                         cfg.clip_weight)
+    out: dict[str, dict[str, Family]] = {"main": {}, "diagnostic": {}}
+    for e in entries(include=tuple(include)):
+        f = _family(e.key, e, ctx, cfg, e.record)
+        if f is not None:
+            out[e.family][e.key] = f
+    pairfam = {}
+    for e in entries(include=tuple(include)):
+        if not e.per_pair:
+            continue
+        for k, (inv, ref) in enumerate(pairs):
+            if k > 0:
+                f = _family(f"{e.key}_pair{k + 1}", e, dataclasses.replace(ctx, inverse=inv, reference=ref), cfg,
+                            False)
+                if f is not None:
+                    pairfam[f.key] = f
+    return out["main"], out["diagnostic"], pairfam
+
+
+def _follow(f: Family, target: str | None) -> str:
+    """The variant of ``f`` that matches the headline ``target`` of the family it follows."""
+    if target in f.variants:
+        return target
+    match = [vk for vk in f.variants if vk.startswith(f"{target}_")]
+    if len(match) != 1:
+        raise SysidError(f"{f.key}: follows {f.rule.follow} (headline {target!r}) but its variants "
+                         f"{', '.join(f.variants)} hold {len(match)} matches")
+    return match[0]
+
+
+def choose_headlines(families: dict[str, Family], harmonic_x5: Callable[[str, str], float],
+                     sweep_peak: Callable[[str, str], float]) -> None:
+    """Set the headline of every family not chosen on the validation excitations, in order (a family follows
+    one before it). ``harmonic_x5(family, variant)`` and ``sweep_peak(family, variant)`` are in [m]."""
+    for fk, f in families.items():
+        rule = f.rule
+        if rule.rule == "validation":
+            continue
+        among = list(rule.among) if rule.among is not None else list(f.variants)
+        if rule.rule == "harmonic":
+            f.headline = min(among, key=lambda v: harmonic_x5(fk, v))
+        elif rule.rule == "sweep":
+            f.headline = min(among, key=lambda v: sweep_peak(fk, v))
+        elif rule.rule == "follow":
+            f.headline = _follow(f, families[rule.follow].headline)
+        elif rule.rule == "only":
+            f.headline = among[0]
+        else:
+            raise SysidError(f"{fk}: unknown headline rule {rule.rule!r}")
