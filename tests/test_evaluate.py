@@ -31,6 +31,24 @@ def report(nets, tmp_path_factory):
     return res, out
 
 
+def test_registry_entry_off_the_default_set_runs_on_request_and_changes_nothing_else(nets, report):
+    """An opt-in registry entry (the Heaviside F+NS rule) is evaluated with ``include`` and leaves every other
+    controller's results as they are; an unknown key is refused."""
+    from sysid._errors import DataError
+    from sysid.control.registry import entries
+
+    assert "heaviside_fns" not in CONTROLLER_KEYS
+    assert CONTROLLER_KEYS == tuple(e.key for e in entries(family="main"))
+    res, _ = evaluate(*nets, config=EvalConfig(**TINY), include=("heaviside_fns",))
+    assert tuple(res["harmonic"]) == (*CONTROLLER_KEYS, "heaviside_fns")
+    for group in ("harmonic", "sweep", "random"):
+        assert {k: v for k, v in res[group].items() if k != "heaviside_fns"} == report[0][group]
+    h = res["harmonic"]["heaviside_fns"]
+    assert h["variant"] in ("g_formula", "g_exact") and h["x5"] < res["harmonic"]["passive_off"]["x5"]
+    with pytest.raises(DataError, match="no controller"):
+        entries(include=("no_such_controller",))
+
+
 def test_results_layout(report):
     res, out = report
     for group in ("harmonic", "sweep", "random"):

@@ -152,7 +152,7 @@ class ControllerEntry:
     def sensors(self) -> tuple[str, ...]:
         """What it reads: ``"x_d"``, ``"v_d"`` (damper displacement, velocity), ``"f"`` (damper force),
         ``"state"`` (every floor's displacement and velocity); empty for a constant command or a passive
-        device."""
+        device. Of the class: an inverse network prepared with the measured force history reads ``"f"`` too."""
         law, real = self.kernel_code
         if real == REAL_FORCE_CONT or law == LAW_NONE:
             return ()
