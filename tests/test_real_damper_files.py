@@ -155,11 +155,11 @@ class _Problem:
 
 
 def _screen(x, bias, lo=(-2.0, 0.0, -5.0), hi=(2.0, 5.0, 5.0)):
-    from sysid.identification.estimator import _screen_correction
+    from sysid.identification.uncertainty import screen_correction
 
     pb = _Problem(np.array(lo), np.array(hi), _Objective())
     c = _Corr(np.array(bias, dtype=float), np.eye(3), 0.1 * np.eye(3))
-    xc, info = _screen_correction(pb, np.array(x, dtype=float), c, ["a", "k0", "q"])
+    xc, info = screen_correction(pb, np.array(x, dtype=float), c, ["a", "k0", "q"])
     return xc, info, c
 
 

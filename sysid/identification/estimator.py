@@ -51,7 +51,8 @@ from sysid.identification.parameterisation import (
     Parameterisation,
     chebyshev_nodes,
 )
-from sysid.identification.uncertainty import IdentifiabilityWarning, Uncertainty, covariance
+from sysid.identification.result import BoucWenResult
+from sysid.identification.uncertainty import IdentifiabilityWarning, Uncertainty, covariance, screen_correction
 from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 
 __all__ = ["BUDGETS", "BoucWenFitter", "LevelFit", "PerCurrentModel", "load_model"]
@@ -175,97 +176,6 @@ def check_records(records: Sequence[DamperRecord]) -> list[DamperRecord]:
             raise FitError(f"record '{r.name}': the force is constant ({r.f[0]:.6g} N); a damper under motion must "
                            "show a varying force: check the f column mapping")
     return records
-
-
-@dataclass(frozen=True)
-class FitParameter:
-    """One fitted parameter: estimate, standard error (None when not estimated) and bounds."""
-
-    name: str
-    value: float
-    stderr: float | None = None
-    min: float = -np.inf
-    max: float = np.inf
-    vary: bool = True
-    unit: str = ""
-
-    @classmethod
-    def from_dict(cls, name: str, d: dict[str, Any]) -> FitParameter:
-        """From a card's ``{value, stderr, min, max, vary, unit}`` entry."""
-        def num(key: str, default: float) -> float:
-            v = d.get(key, default)
-            return default if v is None else float(v)
-
-        se = d.get("stderr")
-        return cls(name, num("value", float("nan")), None if se is None else float(se), num("min", -np.inf),
-                   num("max", np.inf), bool(d.get("vary", True)), str(d.get("unit", "")))
-
-
-@dataclass(frozen=True)
-class BoucWenResult:
-    """The outcome of :meth:`BoucWenFitter.fit`, in the spirit of lmfit's ``MinimizerResult``.
-
-    Attributes
-    ----------
-    params : dict
-        Joint fit: fit parameter name -> :class:`FitParameter`; per-current: ``"<name>@<u>A"`` for each level.
-    model_params : dict
-        The simulator's parameters, the same way (delta-method standard errors).
-    converged : bool
-    statistics : dict
-        Per fit (``"joint"`` or the level): cost, nfev, status, message, seconds...
-    validation : dict or None
-        Aggregate free-run metrics on the ``validation`` records given to ``fit``.
-    """
-
-    model_type: str
-    mode: str
-    params: dict[str, FitParameter]
-    model_params: dict[str, FitParameter]
-    converged: bool
-    statistics: dict[str, Any]
-    validation: dict[str, Any] | None = None
-
-    @staticmethod
-    def _flat(d: dict[Any, Any], mode: str) -> dict[str, FitParameter]:
-        if mode == "joint":
-            return {k: FitParameter.from_dict(k, v) for k, v in d.items()}
-        return {f"{k}@{u:g}A": FitParameter.from_dict(f"{k}@{u:g}A", v) for u, level in d.items()
-                for k, v in level.items()}
-
-    @classmethod
-    def from_fits(cls, est: BoucWenFitter, *, validation: dict[str, Any] | None = None) -> BoucWenResult:
-        """From a fitted estimator."""
-        stats = {("joint" if f.current is None else f"{f.current:g} A"): dict(f.result) for f in est.fits_}
-        return cls(est.model_type, est.mode, cls._flat(est.parameters_, est.mode),
-                   cls._flat(est.model_parameters_, est.mode), bool(est.converged_), stats, validation)
-
-    @classmethod
-    def from_card(cls, est: BoucWenFitter, card: dict[str, Any]) -> BoucWenResult:
-        """From a loaded estimator and its card (``card.json`` of ``python -m sysid.fit bouc-wen``)."""
-        params = card.get("parameters") or est.parameters_
-        mparams = card.get("model_parameters") or est.model_parameters_
-        val = (card.get("metrics") or {}).get("validation")
-        # cards store one flat table (per-current: "name[level]" keys), as fitted or loaded here
-        flat = "joint" if est.mode == "joint" or not all(isinstance(v, dict) and "value" not in v
-                                                         for v in params.values()) else est.mode
-        return cls(est.model_type, est.mode, cls._flat(params, flat), cls._flat(mparams, flat),
-                   bool(card.get("converged", True)), dict(card.get("fit") or {}), val)
-
-    def summary(self) -> dict[str, Any]:
-        """JSON-ready summary: convergence, each parameter's value and standard error, the fit statistics."""
-        return {"model_type": self.model_type, "mode": self.mode, "converged": self.converged,
-                "params": {k: {"value": p.value, "stderr": p.stderr, "unit": p.unit} for k, p in self.params.items()},
-                "statistics": self.statistics, "validation": self.validation}
-
-    def __str__(self) -> str:
-        lines = [f"{self.model_type} ({self.mode}): {'converged' if self.converged else 'NOT converged'}"]
-        for k, p in self.params.items():
-            se = "fixed" if not p.vary else ("n/a" if p.stderr is None else f"+/- {p.stderr:.3g}")
-            lines.append(f"  {k:<14s} {p.value:12.6g} {se} {p.unit}")
-        if self.validation:
-            lines.append(f"  validation NRMSE {self.validation.get('nrmse', float('nan')):.4g}")
-        return "\n".join(lines)
 
 
 class BoucWenFitter(BaseEstimator):
@@ -593,7 +503,7 @@ class BoucWenFitter(BaseEstimator):
         noise = self._input_noise(records, pb, xi_hat, lo, hi, label)
         noise_refused = None
         if noise is not None:  # errors in variables: corrected estimate, total covariance (input noise included)
-            xi_hat, verdict = _screen_correction(pb, loc.x, noise["correction"], [p.name for p in free])
+            xi_hat, verdict = screen_correction(pb, loc.x, noise["correction"], [p.name for p in free])
             noise.update(verdict)
             if not verdict["applied"]:
                 noise_refused = {k: v for k, v in noise.items() if k != "correction"}
@@ -764,42 +674,6 @@ class BoucWenFitter(BaseEstimator):
         est.converged_ = bool(card.get("converged", True))
         est.result_ = BoucWenResult.from_card(est, card)
         return est
-
-
-def _screen_correction(pb: Problem, x: np.ndarray, corr, names: list[str]) -> tuple[np.ndarray, dict[str, Any]]:
-    """The SIMEX-corrected estimate if it is a usable model, else the uncorrected one, and what was done.
-
-    A parameter the refinement left at a bound is not extrapolated (the bias of a constrained estimate is not
-    the unconstrained one's); the correction of the others is kept only if it is finite, stays inside the
-    bounds and the corrected model simulates the training records to a finite cost.
-    """
-    lo, hi = pb.lo, pb.hi
-    span = np.where(np.isfinite(hi - lo), hi - lo, np.maximum(1.0, np.abs(x)))
-    at_bound = (x - lo <= 1e-6 * span) | (hi - x <= 1e-6 * span)
-    held = [n for n, b in zip(names, at_bound, strict=True) if b]
-    bias = np.where(at_bound, 0.0, corr.bias)
-    out: dict[str, Any] = {"applied": False, "held_at_bound": held}
-    if not np.isfinite(bias).all() or not np.isfinite(corr.cov_input).all():
-        bad = [n for n, b in zip(names, np.isfinite(bias), strict=True) if not b]
-        out["reason"] = ("the noisy-velocity refits are not finite" + (f" ({', '.join(bad)})" if bad else "")
-                         + ": the model cannot be simulated with the velocity noise added")
-        return x, out
-    xc = x - bias
-    off = [n for n, v, a, b in zip(names, xc, lo, hi, strict=True) if not a <= v <= b]
-    if off:
-        out["reason"] = f"the corrected {', '.join(off)} would leave the bounds of the fit"
-        return x, out
-    cost0 = float(pb.objective.cost(pb.vectors(x[None, :]))[0])
-    cost = float(pb.objective.cost(pb.vectors(xc[None, :]))[0])
-    if not np.isfinite(cost):
-        out["reason"] = "the corrected model does not simulate the training records to a finite force"
-        return x, out
-    keep = ~at_bound
-    corr.bias = bias
-    corr.cov_input = corr.cov_input * np.outer(keep, keep)
-    corr.cov_mc = corr.cov_mc * np.outer(keep, keep)
-    out.update(applied=True, cost_uncorrected=cost0, cost_corrected=cost)
-    return xc, out
 
 
 def _record_nrmse(obj: OutputError, r: np.ndarray) -> dict[str, float]:

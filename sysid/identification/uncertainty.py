@@ -57,11 +57,12 @@ import math
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 __all__ = ["CORR_LIMIT", "COND_LIMIT", "IdentifiabilityWarning", "InputNoiseCorrection", "Uncertainty", "covariance",
-           "difference_noise_std", "input_noise_correction"]
+           "difference_noise_std", "input_noise_correction", "screen_correction"]
 
 CORR_LIMIT = 0.98
 COND_LIMIT = 1e10
@@ -305,3 +306,44 @@ def difference_noise_std(signal: np.ndarray, order: int = 2) -> float:
         raise ValueError(f"need at least {order + 8} samples to estimate the noise level, got {d.size + order}")
     mad = float(np.median(np.abs(d - np.median(d))))
     return mad / 0.6744897501960817 / math.sqrt(math.comb(2 * order, order))
+
+
+def screen_correction(pb: Any, x: np.ndarray, corr: InputNoiseCorrection,
+                      names: list[str]) -> tuple[np.ndarray, dict[str, Any]]:
+    """The SIMEX-corrected estimate if it is a usable model, else the uncorrected one, and what was done.
+
+    ``pb`` is the fit's problem (``lo``, ``hi`` bounds of the optimiser coordinates, ``objective.cost`` and
+    ``vectors``); ``corr`` is modified in place when the correction is kept (no bias and no input-noise
+    covariance for the parameters at a bound).
+
+    A parameter the refinement left at a bound is not extrapolated (the bias of a constrained estimate is not
+    the unconstrained one's); the correction of the others is kept only if it is finite, stays inside the
+    bounds and the corrected model simulates the training records to a finite cost.
+    """
+    lo, hi = pb.lo, pb.hi
+    span = np.where(np.isfinite(hi - lo), hi - lo, np.maximum(1.0, np.abs(x)))
+    at_bound = (x - lo <= 1e-6 * span) | (hi - x <= 1e-6 * span)
+    held = [n for n, b in zip(names, at_bound, strict=True) if b]
+    bias = np.where(at_bound, 0.0, corr.bias)
+    out: dict[str, Any] = {"applied": False, "held_at_bound": held}
+    if not np.isfinite(bias).all() or not np.isfinite(corr.cov_input).all():
+        bad = [n for n, b in zip(names, np.isfinite(bias), strict=True) if not b]
+        out["reason"] = ("the noisy-velocity refits are not finite" + (f" ({', '.join(bad)})" if bad else "")
+                         + ": the model cannot be simulated with the velocity noise added")
+        return x, out
+    xc = x - bias
+    off = [n for n, v, a, b in zip(names, xc, lo, hi, strict=True) if not a <= v <= b]
+    if off:
+        out["reason"] = f"the corrected {', '.join(off)} would leave the bounds of the fit"
+        return x, out
+    cost0 = float(pb.objective.cost(pb.vectors(x[None, :]))[0])
+    cost = float(pb.objective.cost(pb.vectors(xc[None, :]))[0])
+    if not np.isfinite(cost):
+        out["reason"] = "the corrected model does not simulate the training records to a finite force"
+        return x, out
+    keep = ~at_bound
+    corr.bias = bias
+    corr.cov_input = corr.cov_input * np.outer(keep, keep)
+    corr.cov_mc = corr.cov_mc * np.outer(keep, keep)
+    out.update(applied=True, cost_uncorrected=cost0, cost_corrected=cost)
+    return xc, out
