@@ -60,6 +60,7 @@ _AT2_UNITS = {"G": "g", "CM/S^2": "cm/s^2", "CM/S/S": "cm/s^2", "CM/SEC/SEC": "c
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[Ee][-+]?\d+)?"
 _NPTS_NEW = re.compile(rf"NPTS\s*=\s*(\d+)\s*[,;]?\s*DT\s*=\s*({_NUM})", re.IGNORECASE)
 _NPTS_OLD = re.compile(rf"^\s*(\d+)\s+({_NUM})\s+NPTS\s*,\s*DT", re.IGNORECASE)
+_GLUED = re.compile(r"(?<=[0-9.])(?=[-+])")
 _NAMED_UNIT = re.compile(r"^\s*(.*?)\s*[\[(]\s*([^\])]*?)\s*[\])]\s*$")
 _T_NAMES = ("t", "time")
 _AG_NAMES = ("ag", "acc", "a", "accel", "acceleration")
@@ -263,7 +264,8 @@ def _read_at2(lines: list[str], src: str, unit_given: str | None) -> tuple[np.nd
     last = 4
     what = f"the values after the header are accelerations in {unit}"
     for lineno, line in enumerate(lines[4:], start=5):
-        toks = line.replace(",", " ").split()
+        # fixed-width columns may run together at a minus sign ("-.1234E-02-.2345E-02"); split there only
+        toks = [u for tok in line.replace(",", " ").split() for u in _GLUED.split(tok)]
         if not toks:
             continue
         last = lineno
@@ -352,7 +354,8 @@ def _uniform_step(t: np.ndarray, linenos: list[int], src: str) -> float:
 
     The bound ``q_k (1 + 1/(N-1))``: each of two neighbouring stamps is off by at most ``q/2``, and the mean
     step is off the true one by at most ``q/(N-1)``; ``1e-3 dt`` (:data:`~sysid.data.record.UNIFORM_RTOL`) and a
-    few ulps admit unrounded stamps written with float error.
+    few ulps admit unrounded stamps written with float error. Stamps printed to more than half their step
+    (``0.00, 0.01, 0.02``) cannot tell rounding from a gap: they must lie on the grid of the mean step (to 1e-3 dt).
     """
     d = np.diff(t)
     if (d <= 0).any():
@@ -361,17 +364,17 @@ def _uniform_step(t: np.ndarray, linenos: list[int], src: str) -> float:
                         f"(line {linenos[j]}); sort the rows or remove the repeated ones")
     n = t.size
     step = (t[-1] - t[0]) / (n - 1)
-    q = print_quantum(t)
-    if q.max() > 0.5 * step:
-        raise DataError(f"{src}: line {linenos[int(np.argmax(q))]}: the time is printed to {q.max():.3g}, too "
-                        f"coarse for its step of about {step:.3g}: rounding and gaps cannot be told apart; write "
-                        "the time with more decimals")
-    qk = np.maximum(q[1:], q[:-1])
-    tol = qk * (1 + 1 / (n - 1)) + UNIFORM_RTOL * step + 16 * np.finfo(float).eps * max(abs(t[-1]), 1.0)
+    qs = print_quantum(t)
+    q = np.maximum(qs[1:], qs[:-1])  # the coarser rounding of the two stamps of each step
+    coarse = q.max() > 0.5 * step  # stamps printed to about their own step: only exact grid steps are uniform
+    slack = UNIFORM_RTOL * step + 16 * np.finfo(float).eps * max(abs(t[-1]), 1.0)
+    tol = (0.0 if coarse else 1 + 1 / (n - 1)) * q + slack
     excess = np.abs(d - step) - tol
     if (excess > 0).any():
         j = int(np.argmax(excess))
+        why = (f"the time is printed to {q.max():.3g}, too coarse to tell rounding from a gap: write it with more "
+               "decimals, or " if coarse else "")
         raise DataError(f"{src}: line {linenos[j + 1]}: the time is not uniform: a step of {d[j]:.6g} where the "
-                        f"record steps {step:.6g} (its rounding allows +-{tol[j]:.3g}): a gap or jump; resample "
-                        "the record to a uniform step or split it at the gap")
+                        f"record steps {step:.6g} (its rounding allows +-{tol[j]:.3g}): a "
+                        f"gap or jump; {why}resample the record to a uniform step or split it at the gap")
     return float(step)
