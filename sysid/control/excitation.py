@@ -322,7 +322,7 @@ def default_envelope(duration: float) -> tuple[float, float, float]:
     return 0.1 * T, 0.4 * T, math.log(20.0) / (0.6 * T)
 
 
-def earthquake_like(duration: float, dt: float = 1e-3, *, seed: int = 0, pga: float = 0.5,
+def earthquake_like(duration: float, dt: float = 1e-3, *, seed: int = 0, pga: float = 0.6,
                     f_g: float = KT_FIRM_SOIL_FREQUENCY, zeta_g: float = 0.6, f_f: float | None = None,
                     zeta_f: float | None = None, envelope: tuple[float, float, float] | None = None,
                     name: str | None = None) -> SampledExcitation:
@@ -347,9 +347,9 @@ def earthquake_like(duration: float, dt: float = 1e-3, *, seed: int = 0, pga: fl
     seed : int
         Noise seed: the same seed gives the same record, bit for bit.
     pga : float
-        Peak ground acceleration of the record [m/s^2]. Default 0.5 m/s^2 (0.051 g): about the peak of the
-        0.15 m/s^2 RMS Kanai-Tajimi records of docs/method.md (a peak factor of 3 to 4), so that the two random
-        excitations load the damper alike; pass the level you study.
+        Peak ground acceleration of the record [m/s^2]. Default 0.6 m/s^2 (0.061 g): the peaks of the five
+        120 s, 0.15 m/s^2 RMS Kanai-Tajimi records of docs/method.md (seeds 0-4) are 0.56-0.69 m/s^2, so the
+        two random excitations load the damper alike; pass the level you study.
     f_g : float
         Kanai-Tajimi ground frequency [Hz] (``omega_g = 2 pi f_g``). Default 2.48 Hz (15.6 rad/s), the firm-soil
         value used with the Kanai-Tajimi model, which is a *prototype* value: for a reduced-scale frame with
