@@ -15,7 +15,9 @@ from sysid.evaluate import CONTROLLER_KEYS, EvalConfig, evaluate, main
 from sysid.evaluate._report import write_report
 
 TINY = dict(quick=True, sweep_ratios=(0.9, 1.05, 1.15, 1.3), n_transient=20, n_measure=3, n_transient_mr_const=20,
-            currents=(1.0,), clip_r=(3e-3,), random_duration=10.0, random_transient=2.0)
+            currents=(1.0,), clip_r=(3e-3,), random_duration=10.0, random_transient=2.0,
+            intensity_levels=(0.15, 0.6), earthquake_pgas=(0.6,), n_stress_records=1, intensity_duration=10.0,
+            earthquake_duration=8.0)
 
 
 @pytest.fixture(scope="module")
@@ -267,3 +269,57 @@ def test_cli_with_an_identified_spencer_damper_on_the_scaled_frame(nets, tmp_pat
     assert all(res["harmonic"][c]["damper"].get("current_max", 0.0) <= 1.0 for c in res["harmonic"])
     assert "pass" not in json.dumps(res["reference_checks"])  # docs/method.md values: not this case
     assert "Spencer (1997) Bouc-Wen model, command 0-1 A" in (tmp_path / "out" / "README.md").read_text()
+
+
+def test_stress_cases_hold_the_benchmark_measures_and_a_linear_damper_is_linear(report):
+    """The stress cases run every controller and the uncontrolled frame on the same records. Truth: the
+    uncontrolled frame and the ideal viscous damper are linear, so on the same record scaled by 4 (0.15 and 0.6
+    m/s^2 RMS, same seed) their responses scale by 4 and their J ratios are equal (to rounding, 1e-9 relative)."""
+    res, out = report
+    st = res["stress"]
+    kinds = [c["kind"] for c in st["cases"]]
+    assert kinds == ["random", "random", "earthquake"]
+    assert set(st["controllers"]) == set(CONTROLLER_KEYS)
+    u = st["uncontrolled"]
+    assert u[1]["drift_peak"] == pytest.approx(4 * u[0]["drift_peak"], rel=1e-9)
+    assert u[1]["shear_rms"] == pytest.approx(4 * u[0]["shear_rms"], rel=1e-9)
+    pv = st["controllers"]["passive_viscous"]
+    for k in ("drift_peak", "acc_peak", "shear_peak", "drift_rms"):
+        assert pv[1]["J"][k] == pytest.approx(pv[0]["J"][k], rel=1e-9)
+        assert 0 < pv[0]["J"][k] < 1  # a damper reduces the bare frame's response
+    # the MR damper is not linear: its J moves with intensity (near locked at the low level)
+    nn = st["controllers"]["passive_off"]
+    assert abs(nn[1]["J"]["drift_peak"] - nn[0]["J"]["drift_peak"]) > 1e-3
+    assert "Across intensities" in (out / "table.md").read_text() and "stress.png" in res["figures"]
+
+
+def test_cli_runs_a_users_ground_motion_and_refuses_a_malformed_one(nets, tmp_path, monkeypatch, capsys):
+    """--ground-motion FILE.AT2 adds the record to the stress cases (scaled as asked); a malformed file is one line
+    naming the file and its line, exit 2, and nothing is written."""
+    import numpy as np
+
+    inv, ref = nets
+    inv.save(tmp_path / "inverse")
+    ref.save(tmp_path / "reference")
+    t = np.arange(1500) * 0.01
+    ag = 0.05 * np.sin(2 * np.pi * 1.1 * t) * np.exp(-0.2 * t)  # [g]
+    vals = "\n".join("  ".join(f"{v:.7E}" for v in ag[k:k + 5]) for k in range(0, ag.size, 5))
+    at2 = tmp_path / "quake.AT2"
+    at2.write_text("PEER NGA STRONG MOTION DATABASE RECORD\nTest event, test station, 000\n"
+                   "ACCELERATION TIME SERIES IN UNITS OF G\nNPTS=  1500, DT=   .0100 SEC\n" + vals + "\n")
+    monkeypatch.setattr(EvalConfig, "make", classmethod(lambda cls, quick=False, **kw: cls(**{**TINY, **kw})))
+    base = ["--inverse", str(tmp_path / "inverse"), "--reference", str(tmp_path / "reference")]
+    rc = main([*base, "--ground-motion", str(at2), "--gm-amplitude-scale", "2", "--out", str(tmp_path / "out")])
+    assert rc == 0
+    res = json.loads((tmp_path / "out" / "results.json").read_text())
+    case = res["stress"]["cases"][-1]
+    assert case["kind"] == "ground_motion" and case["level"] == pytest.approx(2 * 9.80665 * np.max(np.abs(ag)),
+                                                                               rel=1e-6)
+    assert "--ground-motion" in res["meta"]["command"] and "--gm-amplitude-scale 2" in res["meta"]["command"]
+    bad = tmp_path / "bad.AT2"
+    bad.write_text("PEER NGA STRONG MOTION DATABASE RECORD\nx\nACCELERATION TIME SERIES IN UNITS OF G\nnothing\n1 2\n")
+    capsys.readouterr()
+    rc = main([*base, "--ground-motion", str(bad), "--out", str(tmp_path / "out2")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "bad.AT2" in err and "line 4" in err
+    assert not (tmp_path / "out2").exists()

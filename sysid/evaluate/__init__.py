@@ -88,6 +88,7 @@ from sysid.evaluate.protocol import (
     run_sweep,
     run_validation,
 )
+from sysid.evaluate.stress import run_stress, stress_cases
 from sysid.evaluate.summary import (
     REFERENCE_X5,
     Runs,
@@ -132,6 +133,7 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
              config: EvalConfig | None = None, frame: ShearFrame | str | None = None,
              damper: Plant | ClassicBoucWen | SpencerBoucWen | str | None = None,
              plant_card: str | Path | None = None, include: Sequence[str] = (),
+             ground_motions: Sequence[Any] = (),
              log: Callable[[str], None] | None = None) -> tuple[dict, dict]:
     """Run the closed-loop protocol.
 
@@ -150,6 +152,8 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
         Covariance source of the robustness study (:func:`plant_covariance`).
     include : sequence of str
         Registry entries off the default set to run too (e.g. ``"heaviside_fns"``).
+    ground_motions : sequence of GroundMotion
+        Recorded ground motions (:func:`sysid.data.ground_motion.read_ground_motion`) added to the stress cases.
     log : callable, optional
         Progress messages.
 
@@ -182,6 +186,8 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
     choose_headlines(allf, runs.hx5, runs.speak)
     runs.rlist = run_random(cl, allf, seeds, cfg, timings, say)
     runs.rent = {k: random_entry(v, seeds) for k, v in runs.rlist.items()}
+    stress = (run_stress(cl, fam, stress_cases(cl, cfg, ground_motions), cfg, timings, say)
+              if cfg.stress or ground_motions else None)
 
     results = case_results(runs, fam, diag)
     comparisons(results, runs, fam)
@@ -189,6 +195,8 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
     results["calibration"] = calibration_record(cal, cl)
     rob_protocol, robust_samples = (_robustness(results, cl, fam, exc, cfg, covariance, timings, say)
                                     if cfg.robustness else (None, None))
+    if stress is not None:
+        results["stress"] = stress
     results["acceptance"] = acceptance(results)
     results["reference_checks"] = (reference_checks(results) if is_reference_case(plant, frame) else
                                    {"note": "docs/method.md section 6 values apply to the Table 1 damper on the "

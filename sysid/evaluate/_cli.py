@@ -40,6 +40,16 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--include", metavar="KEY", nargs="+", default=[],
                     help="controllers of the registry outside the default set to evaluate too (e.g. heaviside_fns)")
     ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
+    gm = ap.add_argument_group("your ground motions (added to the stress cases)")
+    gm.add_argument("--ground-motion", metavar="FILE", action="append", default=[],
+                    help="a recorded ground acceleration: PEER NGA .AT2 or CSV (time, acceleration); repeatable")
+    gm.add_argument("--gm-units", metavar="t=s,ag=g", default=None,
+                    help="units of a CSV ground motion's columns (t: s or ms; ag: m/s^2, g, cm/s^2, mm/s^2)")
+    gm.add_argument("--gm-time-scale", type=float, default=1.0,
+                    help="time scale of a reduced-scale frame: dt_model = dt x this (e.g. 0.5 for a 1:4 model)")
+    gm.add_argument("--gm-amplitude-scale", type=float, default=1.0, help="factor on the ground acceleration")
+    ap.add_argument("--no-stress", action="store_true",
+                    help="skip the stress cases (random intensities, earthquake-like records)")
     return ap
 
 
@@ -62,8 +72,29 @@ def _command(args: argparse.Namespace, seed: int) -> str:
         parts += ["--damper", args.damper]
     if args.frame != "reference":
         parts += ["--frame", args.frame]
+    for f in args.ground_motion:
+        parts += ["--ground-motion", f]
+    if args.ground_motion and args.gm_units:
+        parts += ["--gm-units", args.gm_units]
+    for flag, v in (("--gm-time-scale", args.gm_time_scale), ("--gm-amplitude-scale", args.gm_amplitude_scale)):
+        if args.ground_motion and v != 1.0:
+            parts += [flag, f"{v:g}"]
+    if args.no_stress:
+        parts.append("--no-stress")
     parts += ["--inverse", *(args.inverse or []), "--reference", *(args.reference or []), "--out", args.out]
     return " ".join(shlex.quote(p) if i else p for i, p in enumerate(parts))
+
+
+def _ground_motions(args: argparse.Namespace) -> list:
+    """The --ground-motion files, read and checked before anything runs."""
+    if not args.ground_motion:
+        return []
+    from sysid._cli import parse_mapping
+    from sysid.data.ground_motion import read_ground_motion
+
+    units = parse_mapping(args.gm_units, "gm-units") or None
+    return [read_ground_motion(p, units=units, time_scale=args.gm_time_scale,
+                               amplitude_scale=args.gm_amplitude_scale) for p in args.ground_motion]
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -75,7 +106,9 @@ def _run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     kw = {} if args.seed is None else {"seed": args.seed}
-    cfg = EvalConfig.make(quick=args.quick, threads=args.threads, robustness=args.robustness, **kw)
+    cfg = EvalConfig.make(quick=args.quick, threads=args.threads, robustness=args.robustness,
+                          stress=not args.no_stress, **kw)
+    gms = _ground_motions(args)
     inv_dirs, ref_dirs = args.inverse or [None], args.reference or [None]
     if len(inv_dirs) != len(ref_dirs):
         raise SysidError(f"{len(inv_dirs)} --inverse but {len(ref_dirs)} --reference folders: give one reference "
@@ -88,7 +121,7 @@ def _run(args: argparse.Namespace) -> int:
     pairs = [load_models(i, r) for i, r in zip(inv_dirs, ref_dirs, strict=True)]
     res, responses = evaluate([p[0] for p in pairs], [p[1] for p in pairs], config=cfg, damper=plant,
                               frame=args.frame, plant_card=card, include=args.include,
-                              log=print)
+                              ground_motions=gms, log=print)
     res["meta"]["timings_s"]["total_s"] = time.perf_counter() - t0
     res["meta"]["command"] = _command(args, cfg.seed)
     res = write_report(res, responses, args.out)

@@ -177,6 +177,40 @@ def robustness_table(res: dict) -> str:
     return md_table(["scenario", "n"] + ctls, rows, digits=3)
 
 
+def stress_table(res: dict) -> str:
+    """Controllers (and the uncontrolled frame) over the stress cases: J1 (peak drift) and J2 (peak acceleration)
+    over the uncontrolled frame's, the peak damper force, and a mark where the damper left its card's envelope."""
+    st = res["stress"]
+    cases = st["cases"]
+    head = ["controller"] + [f"{c['label']}: J1 / J2 / peak force [N]" for c in cases]
+    unc = ["uncontrolled frame (no damper)"] + [f"peak drift {1e3 * u['drift_peak']:.3g} mm / peak acc "
+                                                f"{u['acc_peak']:.3g} m/s2 / -" for u in st["uncontrolled"]]
+    rows = [unc]
+    for k, per in st["controllers"].items():
+        row = [k]
+        for e in per:
+            mark = " (extrapolated)" if e.get("extrapolated") else ""
+            row.append(f"{e['J']['drift_peak']:.3f} / {e['J']['acc_peak']:.3f} / {e['force_peak']:.3g}{mark}")
+        rows.append(row)
+    return md_table(head, rows, digits=3)
+
+
+def stress_chatter_table(res: dict) -> str:
+    """The command of every controller over the stress cases: peak, peak rate, mid-range crossings per second and
+    the share of its power above the driver's bandwidth (worst case over the cases)."""
+    st = res["stress"]
+    rows = []
+    for k, per in st["controllers"].items():
+        rows.append([k, max(e["command_peak"] for e in per), max(e["command_rate"] for e in per),
+                     max(e["switch_rate"] for e in per), max(e["command_hf"] for e in per),
+                     max(e["stroke_peak"] for e in per) * 1e3, max(e["velocity_peak"] for e in per),
+                     "; ".join(sorted({o for e in per for o in e.get("extrapolated", [])})) or "-"])
+    unit = res["protocol"].get("command_unit", "A")
+    return md_table(["controller", f"command peak [{unit}]", f"peak rate [{unit}/s]", "crossings [1/s]",
+                     f"power above {st['protocol']['driver_hz']:g} Hz", "peak stroke [mm]",
+                     "peak velocity [m/s]", "outside the card's envelope"], rows, digits=3)
+
+
 def reference_table(res: dict) -> str:
     """docs/method.md section 6 sanity checks."""
     rows = []
@@ -222,6 +256,25 @@ def tables_body(res: dict) -> str:
                   "Median of x5 / nominal best passive viscous x5, [5th, 95th percentile], and the share of samples "
                   "below 1 (better than the nominal viscous damper); the scenarios are defined under Setup.", "",
                   robustness_table(res), ""]
+    if res.get("stress"):
+        env = res["stress"].get("envelope")
+        parts += ["## Across intensities and earthquake-like records (benchmark measures)", "",
+                  "J1: peak inter-storey drift over all storeys, J2: peak absolute floor acceleration over all floors, "
+                  "each over the uncontrolled frame's under the same records (the form of the ASCE structural "
+                  "control benchmarks; below 1 is better). Random: Kanai-Tajimi records at each RMS level; "
+                  "earthquake-like: filtered noise under a time envelope at each peak ground acceleration; "
+                  "own records: `--ground-motion`. Per case the mean over its records. RMS measures (J4-J6), base "
+                  "shear and the per-case damper statistics are in `results.json` (`stress`).", "",
+                  stress_table(res), "",
+                  ("The damper's envelope in its card's training data: stroke "
+                   f"{fmt(1e3 * env['stroke_m'], 3) if env.get('stroke_m') else '-'} mm, velocity "
+                   f"{fmt(env['velocity_m_s'], 3) if env.get('velocity_m_s') else '-'} m/s, force "
+                   f"{fmt(env['force_n'], 4) if env.get('force_n') else '-'} N; a result marked extrapolated drove "
+                   "the damper beyond it (more than 1%), where the model is not known to hold."
+                   if env else "The plant has no identification card (the paper's Table 1 damper): no envelope "
+                               "to check."), "",
+                  "The command over the stress cases (worst case), the chatter a coil driver must follow:", "",
+                  stress_chatter_table(res), ""]
     parts += ["## All controllers", "", all_table(res), ""]
     return "\n".join(parts)
 
@@ -387,6 +440,31 @@ def fig_robustness(res: dict, responses: dict, out: Path) -> str | None:
     return save_figure(fig, out / "robustness.png")
 
 
+def fig_stress(res: dict, out: Path) -> str | None:
+    """J1 and J2 of every controller over the stress cases (the uncontrolled frame is 1)."""
+    st = res.get("stress")
+    if not st or not st["cases"]:
+        return None
+    import matplotlib.pyplot as plt
+
+    labels = [c["label"].replace(" m/s^2", "").replace("earthquake-like ", "EQ ").replace(" RMS", "")
+              for c in st["cases"]]
+    fig, axs = plt.subplots(1, 2, figsize=(13, 4.5), sharex=True)
+    xs = np.arange(len(labels))
+    for k, per in st["controllers"].items():
+        style = "o-" if k == "nn_mrc" else ".--"
+        for ax, key in zip(axs, ("drift_peak", "acc_peak"), strict=True):
+            ax.plot(xs, [e["J"][key] for e in per], style, lw=2.2 if k == "nn_mrc" else 1, label=k)
+    for ax, t in zip(axs, ("J1: peak drift / uncontrolled", "J2: peak acceleration / uncontrolled"), strict=True):
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set_title(t)
+        ax.set_xticks(xs, labels, rotation=30, ha="right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axs[1].legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    return save_figure(fig, out / "stress.png")
+
+
 def write_robustness_samples(responses: dict, out: Path) -> str | None:
     """``robustness_samples.csv``: one row per sample (scenario, controller, label, x5 [m], ratio)."""
     samples = responses.get("robustness")
@@ -416,9 +494,9 @@ def write_report(res: dict, responses: dict, out: str | Path) -> dict[str, Any]:
         if f:
             figs.append(f)
     figs.append(fig_frequency_response(res, responses, out))
-    f = fig_robustness(res, responses, out)
-    if f:
-        figs.append(f)
+    for f in (fig_robustness(res, responses, out), fig_stress(res, out)):
+        if f:
+            figs.append(f)
     write_robustness_samples(responses, out)
     res = dict(res)
     res["figures"] = figs

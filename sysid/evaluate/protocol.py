@@ -81,7 +81,13 @@ class EvalConfig:
     n_plants, n_noise : int, optional
         Plants and noise seeds of the robustness study (default 200 and 20; quick 50 and 10).
     driver_hz : float
-        Corner frequency of the current driver of the robustness study [Hz].
+        Corner frequency of the current driver of the robustness study [Hz] (also the bandwidth above which
+        the stress cases count a command's power as chatter).
+    stress : bool
+        Run the stress cases (:mod:`sysid.evaluate.stress`): random excitation at ``intensity_levels`` [m/s^2
+        RMS] for ``intensity_duration`` [s], earthquake-like records at ``earthquake_pgas`` [m/s^2] for
+        ``earthquake_duration`` [s], ``n_stress_records`` records each, and the user's ground motions (with
+        ``ground_motion_tail`` [s] of free vibration after each).
     threads : int, optional
         numba threads.
     """
@@ -106,6 +112,13 @@ class EvalConfig:
     n_noise: int | None = None
     driver_hz: float = 20.0
     threads: int | None = None
+    stress: bool = True
+    intensity_levels: tuple[float, ...] = (0.15, 0.3, 0.6)
+    earthquake_pgas: tuple[float, ...] = (0.3, 0.6, 1.2)
+    n_stress_records: int = 2
+    intensity_duration: float = 60.0
+    earthquake_duration: float = 30.0
+    ground_motion_tail: float = 5.0
 
     def __post_init__(self) -> None:
         if int(self.n_random) < 1:
@@ -124,7 +137,8 @@ class EvalConfig:
         """Full or quick defaults, with overrides."""
         if quick:
             base = dict(quick=True, n_sweep=13, n_transient=25, n_measure=6, n_transient_mr_const=50,
-                        clip_r=(2e-3, 3e-3, 5e-3), random_duration=40.0)
+                        clip_r=(2e-3, 3e-3, 5e-3), random_duration=40.0, n_stress_records=1,
+                        intensity_duration=20.0, earthquake_duration=15.0)
             base.update(kw)
             return cls(**base)
         return cls(**kw)
