@@ -117,21 +117,35 @@ def test_acceptance_is_computed(report):
     best_r = min([v["x5_rms"] for k in ("passive_viscous", "passive_on") for v in R[k]["variants"].values()]
                  + [R["passive_off"]["x5_rms"]])
     visc_a5 = min(v["a5"] for v in H["passive_viscous"]["variants"].values())
-    expected = [  # (value, threshold, passes): docs/method.md section 7, items 1-6
-        (nn, 0.85 * visc, nn <= 0.85 * visc),
-        (nn_s, 0.95 * visc_s, nn_s <= 0.95 * visc_s),
-        (nn_s, S["passive_on"]["x5_peak"], nn_s < S["passive_on"]["x5_peak"]),
-        (nn, 1.10 * H["exact_inverse_fns"]["x5"], nn <= 1.10 * H["exact_inverse_fns"]["x5"]),
-        (nn_r, best_r, nn_r <= best_r),
-        (H["nn_mrc"]["a5"], visc_a5, H["nn_mrc"]["a5"] <= visc_a5),
+    ex_s = S["exact_inverse_fns"]["x5_peak"]
+    ex_r = float(np.mean([e["x5_rms"] for e in R["exact_inverse_fns"]["records"]]))
+    expected = [  # (value, threshold, passes, what it tests): docs/method.md section 7, items 1-6 with 4b, 4c
+        (nn, 0.85 * visc, nn <= 0.85 * visc, "controller"),
+        (nn_s, 0.95 * visc_s, nn_s <= 0.95 * visc_s, "controller"),
+        (nn_s, S["passive_on"]["x5_peak"], nn_s < S["passive_on"]["x5_peak"], "controller"),
+        (nn, 1.10 * H["exact_inverse_fns"]["x5"], nn <= 1.10 * H["exact_inverse_fns"]["x5"], "realisation"),
+        (nn_s, 1.10 * ex_s, nn_s <= 1.10 * ex_s, "realisation"),
+        (nn_r, 1.10 * ex_r, nn_r <= 1.10 * ex_r, "realisation"),
+        (nn_r, best_r, nn_r <= best_r, "controller"),
+        (H["nn_mrc"]["a5"], visc_a5, H["nn_mrc"]["a5"] <= visc_a5, "controller"),
     ]
     acc = res["acceptance"]
     assert len(acc["criteria"]) == len(expected)
-    for c, (value, threshold, passes) in zip(acc["criteria"], expected, strict=True):
+    for c, (value, threshold, passes, what) in zip(acc["criteria"], expected, strict=True):
         # the report rounds every number to 6 significant digits: 5e-6 relative each, 1e-5 for a product
         assert c["value"] == pytest.approx(value, rel=1e-5), c["name"]
         assert c["threshold"] == pytest.approx(threshold, rel=1e-5), c["name"]
         assert c["pass"] is bool(passes), c["name"]
+        assert c["tests"] == what, c["name"]
+    # a controller criterion the exact model inverse misses too is a limit of the device and law, counted apart
+    ex_vals = {"harmonic_x5": H["exact_inverse_fns"]["x5"] <= 0.85 * visc, "harmonic_a5":
+               H["exact_inverse_fns"]["a5"] <= visc_a5, "random_x5": ex_r <= best_r}
+    for c in acc["criteria"]:
+        if c["id"] in ex_vals:
+            assert c["device_limit"] is (not ex_vals[c["id"]]), c["id"]
+    vd = acc["verdict"]
+    assert vd["realisation"]["of"] == 3
+    assert vd["controller"]["of"] + len(vd["device_limits"]) == 5
     assert acc["all_pass"] == all(p for _, _, p in expected)
     if not acc["all_pass"]:
         assert acc["why"], "a failed acceptance must say why"

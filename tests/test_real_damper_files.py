@@ -342,3 +342,25 @@ def test_semicolon_csv_with_decimal_commas_and_a_preamble(tmp_path):
     p.write_text("\n".join(bad) + "\n")
     with pytest.raises(DataError, match="first at row 24"):
         load_record(p, columns=cols, units={"x": "mm", "f": "kN"})
+
+
+def test_inverse_card_scores_a_record_tail_with_the_damper_state_carried_over():
+    """The inverse card's early-stopping rows are the ends of the training records. Truth: the damper that made a
+    record reproduces its force exactly, on its tail too, when it is simulated through the record; restarted at
+    rest at the tail's first sample it shows a spurious error (the hysteretic state starts at zero)."""
+    from sysid.data.split import split_records
+    from sysid.networks.inverse import evaluate_inverse, make_inverse_model
+
+    truth = ClassicBoucWen(**CLASSIC)
+    (r,) = synthetic_records(truth, (0.0, 2.0), fs=1000.0, stroke=8e-3, velocity=0.08, n_records=1, duration=4.0,
+                             seed=9)
+    head, tail = split_records([r], (0.85, 0.15), by="block")
+    from sysid.train import LMOptions
+
+    model = make_inverse_model(lags=1, hidden=(2,), lm=LMOptions(epochs=2))
+    model.fit([{"v": r.v, "f": r.f, "i": r.i}])
+    ctx = {tail[0].name: head[0]}
+    with_ctx, _ = evaluate_inverse(model, tail, truth, context=ctx)
+    restart, _ = evaluate_inverse(model, tail, truth)
+    assert with_ctx["model_force_nrmse"] < 1e-9  # the same simulation as the record's own
+    assert restart["model_force_nrmse"] > 1e3 * max(with_ctx["model_force_nrmse"], 1e-12)

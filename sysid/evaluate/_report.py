@@ -122,15 +122,21 @@ def acceptance_table(res: dict) -> str:
     rows = []
     for k, c in enumerate(acc["criteria"], 1):
         u = c.get("unit", "m")
-        row = [k, c["name"], _value(c["value"], u), _value(c["threshold"], u), _UNIT.get(u, u), c["ratio"],
-               "PASS" if c["pass"] else "FAIL"]
+        e = c.get("exact_inverse")
+        what = c.get("tests", "")
+        if c.get("device_limit"):
+            what += ": limit of the device and law"
+        row = [k, c["name"], what, _value(c["value"], u), _value(c["threshold"], u), _UNIT.get(u, u), c["ratio"],
+               _value(e["value"], u) if e else "-", "PASS" if c["pass"] else "FAIL"]
         if multi:
             p = c.get("pairs")
             row.append(f"{sum(x['pass'] for x in p)}/{len(p)}" if p else "-")
         rows.append(row)
     for c in acc.get("not_assessed", []):
-        rows.append(["-", c["name"], None, None, "", None, f"not assessed ({c['how']})"] + (["-"] if multi else []))
-    head = ["#", "criterion", "value", "threshold", "unit", "ratio", "result"] + (["pairs passing"] if multi else [])
+        rows.append(["-", c["name"], "", None, None, "", None, "-", f"not assessed ({c['how']})"]
+                    + (["-"] if multi else []))
+    head = (["#", "criterion", "tests", "value", "threshold", "unit", "ratio", "exact inverse", "result"]
+            + (["pairs passing"] if multi else []))
     return md_table(head, rows, digits=3)
 
 
@@ -221,12 +227,39 @@ def reference_table(res: dict) -> str:
     return md_table(["case", "x5 ours [mm]", "x5 docs/method.md [mm]", "difference [%]", "within 15%"], rows, digits=3)
 
 
+def _no_caveat_line(res: dict) -> str:
+    """What "no caveat" means, with the numbers: each measure below its threshold, none of them zero."""
+    from sysid.design.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
+
+    dev = (res.get("diagnostics", {}).get("reference_network") or {}).get("error_rel_rms")
+    h_spread = res["harmonic"]["nn_mrc"].get("x5_spread", 0.0)
+    s_spread = res["sweep"]["nn_mrc"].get("max_spread", 0.0)
+    dev_txt = (f"the reference network's force differs from the ideal F+NS law by {100 * dev:.0f}% RMS on the "
+               f"NN-MRC trajectory" if dev is not None else "no reference-network deviation measured")
+    return (f"Caveats: none above their thresholds: {dev_txt} (a caveat above "
+            f"{100 * CAVEAT_REFERENCE_DEVIATION:.0f}%); "
+            f"the per-cycle x5 peaks spread by {100 * h_spread:.0f}% of J in the harmonic case and by up to "
+            f"{100 * s_spread:.0f}% over the sweep (a caveat above {100 * CAVEAT_SPREAD:.0f}%).")
+
+
 def tables_body(res: dict) -> str:
     """Markdown of the paper-style, acceptance, random, acceleration, pair, robustness and all-controller tables."""
     acc = res["acceptance"]
     n_ok, n_all = sum(c["pass"] for c in acc["criteria"]), len(acc["criteria"])
     verdict = (f"**{'All' if acc['all_pass'] else 'NOT all'} assessed criteria pass** ({n_ok} of {n_all})"
                + (f"; {len(acc['not_assessed'])} not assessed" if acc.get("not_assessed") else "") + ".")
+    vd = acc.get("verdict")
+    if vd:
+        lim = vd["device_limits"]
+        verdict += (f" What they test: the networks against the model-based controller they approximate (the exact "
+                    f"model inverse tracking the same law), {vd['realisation']['pass']} of {vd['realisation']['of']}; "
+                    f"the controller against what a user would install instead, where the device and law can meet "
+                    f"the criterion, {vd['controller']['pass']} of {vd['controller']['of']}."
+                    + (" **Limits of the device and law** (the exact model inverse misses them too, so no network "
+                       "can meet them with this damper and law): "
+                       + "; ".join(f"{d['name']} (exact inverse {fmt(_value(d['exact_inverse'], d['unit']), 3)} "
+                                  f"{_UNIT.get(d['unit'], d['unit'])})" for d in lim)
+                       + "." if lim else ""))
     parts = ["## The paper's table beside ours (harmonic case)", "",
               "RMS over the steady-state cycles of each cycle's peak (the paper's 'mm' in the x1 row is a typo "
               "for m). Paper numbers are for its own, unpublished frame.", "", paper_table(res), "",
@@ -239,8 +272,7 @@ def tables_body(res: dict) -> str:
         parts += ["Diagnosis (all criteria pass):", ""] + [f"- {w}" for w in res["acceptance"]["diagnosis"]] + [""]
     caveats = res["acceptance"].get("caveats") or []
     parts += (["**Caveats** (the verdict above may not be trustworthy):", ""] + [f"- {w}" for w in caveats] + [""]
-              if caveats else ["Caveats: none (the reference network follows the F+NS law on the NN-MRC trajectory "
-                               "and the response is periodic).", ""])
+              if caveats else [_no_caveat_line(res), ""])
     rp = res["protocol"]["random"]
     parts += ["## Random excitation", "",
               f"{rp.get('n_records', 1)} Kanai-Tajimi records of {rp['duration_s']:g} s (seeds "
@@ -355,7 +387,9 @@ def _draw_loops(R, s, label: str):
         a.set_ylabel("damper force [N]")
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
+    ax[1].set_ylabel("")  # one force axis, on the left panel
     fig.suptitle(f"Force loops, last two cycles: {label}")
+    fig.tight_layout()
     return fig
 
 

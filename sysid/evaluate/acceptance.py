@@ -5,14 +5,22 @@ Criteria (each passes for every network pair when several are evaluated):
 1. harmonic case, x5: NN-MRC at or below 0.85 x the best passive viscous damper;
 2. sweep, peak of x5: at or below 0.95 x the best passive viscous peak;
 3. sweep, peak of x5: below the best passive-on peak;
-4. harmonic case, x5: not more than 10% above the MR damper driven by the exact model inverse;
+4. harmonic case, x5: not more than 10% above the MR damper driven by the exact model inverse, and the same for
+   4b the sweep peak of x5 and 4c the random x5 RMS;
 5. random case, x5 RMS (mean over the records): not above the best passive damper's (any viscous calibration,
    any constant current, the off level);
 6. harmonic case, a5: not above the best passive viscous damper's (the paper reports NN-MRC 13% below);
 7. robustness, ``mismatch``: x5 at or below 0.85 x the nominal viscous damper in at least 95% of the plants;
 8. robustness, ``realistic``: x5 below the nominal viscous damper in at least 95% of the samples.
 
-7 and 8 need the robustness study (``--robustness``); without it they are listed as not assessed. Reported
+7 and 8 need the robustness study (``--robustness``); without it they are listed as not assessed.
+
+Each criterion says what it tests (``tests``): 4, 4b and 4c the *realisation* (the networks against the
+model-based controller they approximate, per pair), the others the *controller* against what a user would
+install instead. A controller criterion that the exact model inverse misses too (``device_limit``, with its value
+under ``exact_inverse``) is a limit of the device and the law, not of the networks: ``verdict`` counts the
+realisation criteria, the controller criteria the device and law can meet, and lists the device limits apart.
+``all_pass`` stays strict: every criterion. Reported
 without a criterion, with the reason: a1 (harmonic and random; :data:`ACCELERATION_NOTE`), random a5, the
 constant current best on the harmonic case, NN-MRC over the exact inverse per random record (mean and spread),
 and the spread over the network pairs.
@@ -24,7 +32,12 @@ from typing import Any
 
 from sysid.design.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 
-__all__ = ["ACCELERATION_NOTE", "PAPER_TABLE", "acceptance"]
+__all__ = ["ACCELERATION_NOTE", "PAPER_TABLE", "REALISATION", "acceptance"]
+
+#: the criteria that test the networks against the model-based controller they approximate (the MR damper driven
+#: by the exact Bouc-Wen inverse tracking the same F+NS law); the others test the controller against what a user
+#: would install instead
+REALISATION = ("vs_exact_inverse", "sweep_vs_exact_inverse", "random_vs_exact_inverse")
 
 #: the paper's Table (its "mm" in the x1 row is a typo for m)
 PAPER_TABLE = {
@@ -84,6 +97,11 @@ def acceptance(res: dict) -> dict:
     # pair 1 from the headline entries (so the criteria follow them), further pairs from their rows
     rows = [{"x5": H["nn_mrc"]["x5"], "a5": H["nn_mrc"]["a5"], "sweep_x5_peak": S["nn_mrc"]["x5_peak"],
              "random_x5_rms": R["nn_mrc"]["x5_rms"]}]
+    # the model-based controller the networks approximate, on the same checks: where it fails a controller
+    # criterion too, the shortfall is the device's and the law's, not the networks'
+    exact = {"x5": ex, "a5": H["exact_inverse_fns"]["a5"], "sweep_x5_peak": S["exact_inverse_fns"]["x5_peak"],
+             "random_x5_rms": R["exact_inverse_fns"]["x5_rms"]}
+    ex_s, ex_r = exact["sweep_x5_peak"], exact["random_x5_rms"]
     rows += [r for r in (res.get("pairs") or {}).get("rows", [])[1:]]
     checks = [
         ("harmonic_x5", "harmonic x5: nn_mrc <= 0.85 x best passive viscous", "x5", 0.85 * visc, visc,
@@ -94,6 +112,11 @@ def acceptance(res: dict) -> dict:
          lambda v: v < on_s, "m"),
         ("vs_exact_inverse", "harmonic x5: nn_mrc within 10% of exact_inverse_fns (not more than 10% above)", "x5",
          1.10 * ex, ex, lambda v: v <= 1.10 * ex, "m"),
+        ("sweep_vs_exact_inverse", "sweep peak x5: nn_mrc within 10% of exact_inverse_fns", "sweep_x5_peak",
+         1.10 * ex_s, ex_s, lambda v: v <= 1.10 * ex_s, "m"),
+        ("random_vs_exact_inverse", f"random x5 RMS, mean of {n_rec} records: nn_mrc within 10% of "
+                                    "exact_inverse_fns", "random_x5_rms", 1.10 * ex_r, ex_r,
+         lambda v: v <= 1.10 * ex_r, "m"),
         ("random_x5", f"random x5 RMS, mean of {n_rec} records: nn_mrc <= best passive damper "
                       f"({bp['controller']} {bp['variant']})", "random_x5_rms", best_r, best_r,
          lambda v: v <= best_r, "m"),
@@ -104,22 +127,36 @@ def acceptance(res: dict) -> dict:
     for cid, name, key, thr, base, ok, unit in checks:
         vals = [r[key] for r in rows]
         passes = [bool(ok(v)) for v in vals]
+        extra: dict[str, Any] = {"tests": "realisation" if cid in REALISATION else "controller"}
+        if cid not in REALISATION:
+            e_ok = bool(ok(exact[key]))
+            extra.update(exact_inverse={"value": exact[key], "pass": e_ok}, device_limit=not e_ok)
         crit.append(_crit(cid, name, vals[0], thr, all(passes), vals[0] / base, unit,
                           [{"pair": k + 1, "value": v, "pass": p} for k, (v, p) in enumerate(zip(vals, passes,
                                                                                                   strict=True))]
-                          if len(rows) > 1 else None))
+                          if len(rows) > 1 else None, **extra))
     not_assessed = []
     rob = res.get("robustness")
     rob_names = {"robust_mismatch": "mismatch: nn_mrc harmonic x5 <= 0.85 x nominal viscous in >= 95% of the plants",
                  "robust_realistic": "realistic: nn_mrc harmonic x5 < nominal viscous in >= 95% of the samples"}
     if rob:
         mm, rr = rob["mismatch"]["nn_mrc"], rob["realistic"]["nn_mrc"]
+
+        def vs_exact(scen: str, key: str, ok) -> dict[str, Any]:
+            e = rob[scen].get("exact_inverse_fns")
+            if e is None:
+                return {"tests": "controller"}
+            return {"tests": "controller", "exact_inverse": {"value": e[key], "pass": bool(ok(e[key]))},
+                    "device_limit": not ok(e[key])}
+
         crit.append(_crit("robust_mismatch", f"{rob_names['robust_mismatch']} ({mm['n']} plants)",
                           mm["share_at_or_below_085"], 0.95, mm["share_at_or_below_085"] >= 0.95, mm["p95"], "share",
-                          p5=mm["p5"], p50=mm["p50"], p95=mm["p95"]))
+                          p5=mm["p5"], p50=mm["p50"], p95=mm["p95"],
+                          **vs_exact("mismatch", "share_at_or_below_085", lambda v: v >= 0.95)))
         crit.append(_crit("robust_realistic", f"{rob_names['robust_realistic']} ({rr['n']} samples)",
                           rr["share_below_viscous"], 0.95, rr["share_below_viscous"] >= 0.95, rr["p95"], "share",
-                          p5=rr["p5"], p50=rr["p50"], p95=rr["p95"]))
+                          p5=rr["p5"], p50=rr["p50"], p95=rr["p95"],
+                          **vs_exact("realistic", "share_below_viscous", lambda v: v >= 0.95)))
     else:
         not_assessed = [{"id": k, "name": v, "how": "run python -m sysid.evaluate with --robustness"}
                         for k, v in rob_names.items()]
@@ -213,7 +250,7 @@ def acceptance(res: dict) -> dict:
                    f"{rob['realistic']['nn_mrc']['p5']:.3f}-{rob['realistic']['nn_mrc']['p95']:.3f}; the scenario "
                    f"that costs most: {worst} (95th percentile {rob[worst]['nn_mrc']['p95']:.3f})")
     if H["nn_mrc"].get("x5_spread", 0) > 0.05:
-        why.append(f"the NN-MRC response is not periodic: per-cycle peaks of x5 spread by "
+        why.append(f"in the harmonic case the NN-MRC response is not periodic: per-cycle peaks of x5 spread by "
                    f"{100 * H['nn_mrc']['x5_spread']:.0f}% of J")
     if S["nn_mrc"].get("max_spread", 0) > 0.05:
         why.append(f"over the sweep the NN-MRC response is not periodic at some frequencies (largest spread of the "
@@ -230,7 +267,16 @@ def acceptance(res: dict) -> dict:
     if spread > CAVEAT_SPREAD:
         caveats.append(f"the NN-MRC response is not periodic (per-cycle x5 peaks spread by up to {100 * spread:.0f}% "
                        f"of J, > {100 * CAVEAT_SPREAD:.0f}%): the cycle-peak measures depend on the window")
-    return {"criteria": crit, "all_pass": all_pass, "n_pass": sum(c["pass"] for c in crit),
+    real = [c for c in crit if c["tests"] == "realisation"]
+    ctrl = [c for c in crit if c["tests"] == "controller" and not c.get("device_limit")]
+    limits = [c for c in crit if c.get("device_limit")]
+    verdict = {"realisation": {"pass": sum(c["pass"] for c in real), "of": len(real)},
+               "controller": {"pass": sum(c["pass"] for c in ctrl), "of": len(ctrl)},
+               "device_limits": [{"id": c["id"], "name": c["name"], "pass": c["pass"],
+                                  "exact_inverse": c["exact_inverse"]["value"], "threshold": c["threshold"],
+                                  "unit": c["unit"]}
+                                 for c in limits]}
+    return {"criteria": crit, "all_pass": all_pass, "n_pass": sum(c["pass"] for c in crit), "verdict": verdict,
             "not_assessed": not_assessed, "reported": reported, "why": [] if all_pass else why, "diagnosis": why,
             "caveats": caveats,
             "references": {"viscous_harmonic_x5": visc, "viscous_sweep_peak": visc_s, "viscous_harmonic_a5": visc_a5,

@@ -57,6 +57,7 @@ def _ratio(a: float, b: float) -> float | None:
 
 def evaluate_inverse(model: NARXRegressor, records: Sequence[DamperRecord], damper: Any | None = None,
                      command_range: tuple[float, float] | None = None,
+                     context: Mapping[str, DamperRecord] | None = None,
                      ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Current and force-tracking metrics of an inverse model on records.
 
@@ -70,6 +71,10 @@ def evaluate_inverse(model: NARXRegressor, records: Sequence[DamperRecord], damp
         model); force tracking is skipped when None.
     command_range : (lo, hi), optional
         The command range [A or V] that normalises the current error (default: the model's output clip).
+    context : mapping, optional
+        Record name -> the stretch of the same test just before it (a block cut from a longer record): the damper
+        is simulated through it with the measured command first, so that its hysteretic state has its value at
+        the block's start instead of restarting at rest (a restart shows as a spurious model error).
 
     Returns
     -------
@@ -102,8 +107,14 @@ def evaluate_inverse(model: NARXRegressor, records: Sequence[DamperRecord], damp
         yh.append(p)
         if damper is not None:
             i_cmd = np.where(ok, p, 0.0)
-            f_track = damper.force(r.dt, r.x, r.v, i_cmd)
-            f_model = damper.force(r.dt, r.x, r.v, r.i)
+            pre = (context or {}).get(r.name)
+            if pre is not None and abs(pre.dt - r.dt) <= 1e-9 * r.dt:
+                x, v, k = np.r_[pre.x, r.x], np.r_[pre.v, r.v], pre.n
+                f_track = damper.force(r.dt, x, v, np.r_[pre.i, i_cmd])[k:]
+                f_model = damper.force(r.dt, x, v, np.r_[pre.i, r.i])[k:]
+            else:
+                f_track = damper.force(r.dt, r.x, r.v, i_cmd)
+                f_model = damper.force(r.dt, r.x, r.v, r.i)
             ft, fmod = regression_metrics(r.f, f_track), regression_metrics(r.f, f_model)
             row.update(force_rmse=ft["rmse"], force_nrmse=ft["nrmse"], force_fit_percent=ft["fit_percent"],
                        model_force_nrmse=fmod["nrmse"], tracking_excess=_ratio(ft["nrmse"], fmod["nrmse"]))
@@ -362,9 +373,12 @@ def train_inverse(out: str | Path, train: Sequence[DamperRecord], val: Sequence[
                                              i_max=i_max, seed=seed, sample_stride=stride, **dict(lm or {}))
     metrics, rows = {}, {}
     crange = (crange[0], float(model.clip[1]))
+    # the early-stopping blocks are the ends of the training records: the damper runs through the record first
+    before = {f"{r.name[:-2]}#1": r for r in fit_part if r.name.endswith("#0")}
     for name, recs in (("train", fit_part), ("early_stop", stop_part), ("validation", val), ("test", test)):
         if recs:
-            metrics[name], rows[name] = evaluate_inverse(model, recs, damper, command_range=crange)
+            metrics[name], rows[name] = evaluate_inverse(model, recs, damper, command_range=crange,
+                                                         context=before if name == "early_stop" else None)
     if force_history == "auto" and closed_loop is None:
         raise DataError("--force-history auto chooses by the closed-loop check: add --closed-loop-check (or give "
                         "desired or measured)")
