@@ -288,18 +288,19 @@ def test_cli_with_an_identified_spencer_damper_on_the_scaled_frame(nets, tmp_pat
 def test_stress_cases_hold_the_benchmark_measures_and_a_linear_damper_is_linear(report):
     """The stress cases run every controller and the uncontrolled frame on the same records. Truth: the
     uncontrolled frame and the ideal viscous damper are linear, so on the same record scaled by 4 (0.15 and 0.6
-    m/s^2 RMS, same seed) their responses scale by 4 and their J ratios are equal (to rounding, 1e-9 relative)."""
+    m/s^2 RMS, same seed) their responses scale by 4 and their J ratios are equal (to the results' rounding to 6
+    significant digits: 5e-6 relative per number, 2e-5 for a ratio of ratios)."""
     res, out = report
     st = res["stress"]
     kinds = [c["kind"] for c in st["cases"]]
     assert kinds == ["random", "random", "earthquake"]
     assert set(st["controllers"]) == set(CONTROLLER_KEYS)
     u = st["uncontrolled"]
-    assert u[1]["drift_peak"] == pytest.approx(4 * u[0]["drift_peak"], rel=1e-9)
-    assert u[1]["shear_rms"] == pytest.approx(4 * u[0]["shear_rms"], rel=1e-9)
+    assert u[1]["drift_peak"] == pytest.approx(4 * u[0]["drift_peak"], rel=2e-5)
+    assert u[1]["shear_rms"] == pytest.approx(4 * u[0]["shear_rms"], rel=2e-5)
     pv = st["controllers"]["passive_viscous"]
     for k in ("drift_peak", "acc_peak", "shear_peak", "drift_rms"):
-        assert pv[1]["J"][k] == pytest.approx(pv[0]["J"][k], rel=1e-9)
+        assert pv[1]["J"][k] == pytest.approx(pv[0]["J"][k], rel=2e-5)
         assert 0 < pv[0]["J"][k] < 1  # a damper reduces the bare frame's response
     # the MR damper is not linear: its J moves with intensity (near locked at the low level)
     nn = st["controllers"]["passive_off"]

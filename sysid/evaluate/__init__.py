@@ -88,7 +88,7 @@ from sysid.evaluate.protocol import (
     run_sweep,
     run_validation,
 )
-from sysid.evaluate.stress import run_stress, stress_cases
+from sysid.evaluate.stress import run_stress, run_unidentified, stress_cases
 from sysid.evaluate.summary import (
     REFERENCE_X5,
     Runs,
@@ -197,6 +197,9 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
                                     if cfg.robustness else (None, None))
     if stress is not None:
         results["stress"] = stress
+    unident = run_unidentified(cl, fam, exc, cfg, timings, say)
+    if unident is not None:
+        results["unidentified_dynamics"] = unident
     results["acceptance"] = acceptance(results)
     results["reference_checks"] = (reference_checks(results) if is_reference_case(plant, frame) else
                                    {"note": "docs/method.md section 6 values apply to the Table 1 damper on the "

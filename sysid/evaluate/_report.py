@@ -307,6 +307,15 @@ def tables_body(res: dict) -> str:
                                "to check."), "",
                   "The command over the stress cases (worst case), the chatter a coil driver must follow:", "",
                   stress_chatter_table(res), ""]
+    ud = res.get("unidentified_dynamics")
+    if ud:
+        rows = [[k, *[1e3 * v for v in x], 100 * ud["spread"][k]] for k, x in ud["harmonic_x5"].items()]
+        parts += ["## What the damper's card could not identify: the current filter", "",
+                  f"The card holds the current filter at none ({ud['note'].rstrip('.')}). The controllers keep the "
+                  "card's model; the damper in the loop gets each filter rate below. The spread says how much the "
+                  "numbers above rest on an instant coil.", "",
+                  md_table(["controller", *[f"harmonic x5 [mm], eta = {e:g} 1/s" for e in ud["values_1_s"]],
+                            "spread [%]"], rows, digits=3), ""]
     parts += ["## All controllers", "", all_table(res), ""]
     return "\n".join(parts)
 

@@ -31,7 +31,11 @@ from sysid.control.excitation import SampledExcitation, earthquake_suite, kanai_
 from sysid.control.measures import BENCHMARK_KEYS, normalised, response_measures
 from sysid.control.simulate import ClosedLoop, random_scenario
 
-__all__ = ["StressCase", "envelope_of", "run_stress", "stress_cases"]
+__all__ = ["ETA_RANGE", "StressCase", "envelope_of", "run_stress", "run_unidentified", "stress_cases"]
+
+#: current-filter rates [1/s] a card that could not identify its filter is also run with (a coil driver with a
+#: time constant of 33 ms down to 3 ms; the paper's Table 1 damper has 100 1/s)
+ETA_RANGE = (30.0, 100.0, 300.0)
 
 #: extra seed offsets of the stress records (disjoint from the acceptance's seed..seed+n-1 and 101-104)
 RANDOM_SEED_OFFSET, EARTHQUAKE_SEED_OFFSET = 1000, 2000
@@ -148,3 +152,44 @@ def run_stress(cl: ClosedLoop, families: dict[str, Any], cases: Sequence[StressC
                                "earthquake": int(cfg.seed) + EARTHQUAKE_SEED_OFFSET},
                      "envelope_tolerance": ENVELOPE_TOL, "driver_hz": float(cfg.driver_hz)},
     }
+
+
+def run_unidentified(cl: ClosedLoop, families: dict[str, Any], exc: Any, cfg: Any, timings: dict[str, float],
+                     say: Callable[[str], None]) -> dict[str, Any] | None:
+    """The harmonic case with the plant's unidentified current filter set over :data:`ETA_RANGE`.
+
+    A card identified on constant-current records only cannot see the filter between the command and the
+    damper's field (it holds ``eta`` at infinity: an instant coil). The controllers keep the card's model; the
+    damper in the loop gets each ``eta`` of the range, and the spread of each controller's ``x5`` says how much
+    the verdict rests on that assumption. None when the plant's card identified its filter (or has no card).
+    """
+    from dataclasses import replace
+
+    from sysid.control.simulate import harmonic_scenario
+    from sysid.identification.bouc_wen_card import BoucWenCard
+
+    if cl.plant.source == "table1":
+        return None
+    try:
+        card = BoucWenCard.read(cl.plant.source)
+    except Exception:  # a bare model from Python: nothing known about its filter
+        return None
+    if not card.unidentified_filter:
+        return None
+    t0 = time.perf_counter()
+    heads = {k: f.variants[f.headline] for k, f in families.items()}
+    plants = [replace(cl.plant.model, eta=float(e)) for e in ETA_RANGE]
+    scs, keys = [], []
+    for k, c in heads.items():
+        n_tr = max(families[k].n_transient, 20)
+        for j, p in enumerate(plants):
+            scs.append(harmonic_scenario(c, exc, n_transient=n_tr, n_measure=cfg.n_measure, plant=p))
+            keys.append((k, j))
+    x5: dict[str, list[float]] = {k: [0.0] * len(plants) for k in heads}
+    for (k, j), r in zip(keys, cl.run(scs, threads=cfg.threads), strict=True):
+        x5[k][j] = float(r.metrics()["x5"])
+    timings["unidentified_s"] = time.perf_counter() - t0
+    say(f"unidentified current filter: {len(scs)} scenarios in {timings['unidentified_s']:.1f} s")
+    return {"parameter": "eta", "values_1_s": list(ETA_RANGE), "note": card.card["parameters"]["eta"].get("note", ""),
+            "harmonic_x5": x5,
+            "spread": {k: (max(v) / min(v) - 1.0) if min(v) > 0 else float("nan") for k, v in x5.items()}}

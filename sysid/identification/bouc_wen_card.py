@@ -401,6 +401,14 @@ class BoucWenCard:
                 "velocity_m_s": top("velocity_peak"), "force_n": top("force_peak"),
                 "command": self.command_range()[0], "command_unit": self.command_unit}
 
+    @property
+    def unidentified_filter(self) -> bool:
+        """Whether the current filter (``eta``) could not be identified and the card holds it at no filter (every
+        training record at constant current): the loop then runs the damper with an ideal, instant coil."""
+        e = (self.card.get("parameters") or {}).get("eta") or {}
+        v = e.get("value")
+        return bool(self.card) and not e.get("vary", True) and (v is None or not math.isfinite(_num(v)))
+
     # ------------------------------------------------------------------ uncertainty
     def covariance(self) -> CardCovariance:
         """The fit parameters of a joint card, their covariance and their map to the simulator.
