@@ -85,8 +85,10 @@ from sysid._errors import DataError
 from sysid.control.kernel_layout import (
     AMP_ENERGY,
     AMP_PEAK,
+    LAW_ABS_VISCOUS,
     LAW_FNS,
     LAW_LQR,
+    LAW_MHF,
     LAW_NONE,
     LAW_REFNN,
     LAW_VISCOUS,
@@ -107,6 +109,7 @@ from sysid.control.kernel_layout import (
     REAL_MR_CONST,
     REAL_MR_EXACT,
     REAL_MR_NN,
+    REAL_MR_SIGN,
 )
 from sysid.control.policy import MLPPolicy, policy_force_history
 from sysid.control.structure import ShearFrame
@@ -116,11 +119,15 @@ __all__ = [
     "ClippedOptimal",
     "ConstantCurrent",
     "Controller",
+    "DecentralisedBangBang",
     "ExactInverseFNS",
     "ExactInverseViscous",
     "FNSNNInverse",
     "HeavisideFNS",
     "IdealFNS",
+    "LyapunovControl",
+    "MaximumEnergyDissipation",
+    "ModulatedHomogeneousFriction",
     "NNMRC",
     "NoDamper",
     "PassiveViscous",
@@ -462,37 +469,22 @@ class ExactInverseViscous(_ViscousLaw, _ExactInverse):
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class ClippedOptimal(Controller):
-    """Clipped-optimal MR control (Dyke et al. 1996): ``i = i_max H((f_c - f) f)`` (else off), ``f_c = -K s``.
+class _StateFeedback(Controller):
+    """A full-state switching function ``f_c = -K s`` (``LAW_LQR``) switched between an off and an on level.
 
-    Parameters
-    ----------
-    gain : array_like, shape (2n,)
-        State-feedback row ``K`` [N/m, N s/m] on ``s = [x, xdot]`` (relative floor motion).
-    i_max : float, optional
-        The "on" current [A]; default the top of the plant's command range.
-    i_min : float, optional
-        The "off" current [A]; default the bottom of the plant's command range.
-    r : float, optional
-        Control weight the gain was designed with (for reports).
-
-    Notes
-    -----
-    Build the gain with :meth:`lqr`.
+    ``gain`` is ``K`` [N/m, N s/m] on ``s = [x, xdot]`` (relative floor motion); ``i_max`` / ``i_min`` [A] the
+    on / off levels, default the top / bottom of the plant's command range.
     """
 
     gain: np.ndarray = field(default_factory=lambda: np.zeros(10))
     i_max: float | None = None
     i_min: float | None = None
-    r: float | None = None
-    name: str = "clipped_optimal"
     law: ClassVar[int] = LAW_LQR
-    realisation: ClassVar[int] = REAL_MR_CLIPPED
 
     def __post_init__(self) -> None:
         g = np.asarray(self.gain, dtype=float).ravel()
         if not np.all(np.isfinite(g)):
-            raise DataError("clipped-optimal gain contains NaN or inf; redesign it with ClippedOptimal.lqr")
+            raise DataError(f"{self.name}: gain contains NaN or inf; redesign it for the frame")
         object.__setattr__(self, "gain", g)
         super().__post_init__()
         if self.i_min is not None:
@@ -513,9 +505,42 @@ class ClippedOptimal(Controller):
         if self.gain.size != 2 * n_floors:
             raise DataError(
                 f"{self.name}: gain has {self.gain.size} entries but the frame has {n_floors} floors "
-                f"(need {2 * n_floors}); design it for this frame with ClippedOptimal.lqr(frame, r)"
+                f"(need {2 * n_floors}); design it for this frame (ClippedOptimal.lqr, LyapunovControl.design)"
             )
         return self.gain
+
+    def _levels(self, unit: str) -> str:
+        """The on/off levels in words, for :meth:`describe`."""
+        if self.i_max is not None and self.i_min is not None:
+            return f"i in {{{self.i_min:g}, {self.i_max:g}}} {unit}"
+        off = "the bottom" if self.i_min is None else f"{self.i_min:g} {unit}"
+        on = "the top" if self.i_max is None else f"{self.i_max:g} {unit}"
+        return f"i in {{{off}, {on}}} of the command range"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ClippedOptimal(_StateFeedback):
+    """Clipped-optimal MR control (Dyke et al. 1996): ``i = i_max H((f_c - f) f)`` (else off), ``f_c = -K s``.
+
+    Parameters
+    ----------
+    gain : array_like, shape (2n,)
+        State-feedback row ``K`` [N/m, N s/m] on ``s = [x, xdot]`` (relative floor motion).
+    i_max : float, optional
+        The "on" current [A]; default the top of the plant's command range.
+    i_min : float, optional
+        The "off" current [A]; default the bottom of the plant's command range.
+    r : float, optional
+        Control weight the gain was designed with (for reports).
+
+    Notes
+    -----
+    Build the gain with :meth:`lqr`.
+    """
+
+    r: float | None = None
+    name: str = "clipped_optimal"
+    realisation: ClassVar[int] = REAL_MR_CLIPPED
 
     @classmethod
     def lqr(cls, frame: ShearFrame, r: float, *, weight: Literal["energy", "top"] = "energy",
@@ -559,11 +584,7 @@ class ClippedOptimal(Controller):
 
     def describe(self, unit: str = "A") -> str:
         rr = "" if self.r is None else f", r = {self.r:.3g}"
-        if self.i_max is not None and self.i_min is not None:
-            return f"clipped-optimal (LQR full state{rr}), i in {{{self.i_min:g}, {self.i_max:g}}} {unit}"
-        off = "the bottom" if self.i_min is None else f"{self.i_min:g} {unit}"
-        on = "the top" if self.i_max is None else f"{self.i_max:g} {unit}"
-        return f"clipped-optimal (LQR full state{rr}), i in {{{off}, {on}}} of the command range"
+        return f"clipped-optimal (LQR full state{rr}), {self._levels(unit)}"
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -580,3 +601,137 @@ class HeavisideFNS(_FNSLaw):
     name: str = "heaviside_fns"
     realisation: ClassVar[int] = REAL_MR_CLIPPED
     description: ClassVar[str] = "MR on/off (Heaviside) tracking F+NS, g = {g:.0f} N/m, Ahat: {amplitude}"
+
+
+# ---------------------------------------------------------------------- the semi-active baselines of the
+# structural-control literature (as compared by Jansen & Dyke 2000): on/off switching on the measured force
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class _SignSwitch(Controller):
+    """Realised by the MR damper switched on when the switching function ``f_des`` has the sign of the
+    measured damper force: ``i = i_max H(f_des f)`` [A] (``i_max`` default the top of the command range), else
+    the off level (the bottom of the range)."""
+
+    i_max: float | None = None
+    realisation: ClassVar[int] = REAL_MR_SIGN
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class LyapunovControl(_StateFeedback):
+    """Lyapunov control (Leitmann 1994; as compared by Jansen & Dyke 2000, J. Eng. Mech. 126(8)).
+
+    ``i = i_max H(-s^T P B f)``, else the off level, with ``P`` the solution of the Lyapunov equation
+    ``A^T P + P A = -Q`` for the frame's state matrix ``A`` (``s' = A s + B f + B_g ag``, ``s = [x, xdot]``
+    relative floor motion), ``B`` the damper's input column and ``f`` [N] the measured damper force (positive
+    with the damper's extension rate; it acts on the frame as ``-w f``, so ``B = [0; -M^-1 w]``). The command
+    is on when it makes ``dV/dt`` of ``V = s^T P s`` most negative. In the kernel it is the full-state law
+    ``f_des = -K s`` with ``K = (P B)^T``, switched by ``H(f_des f)`` (``REAL_MR_SIGN``).
+
+    Parameters
+    ----------
+    gain : array_like, shape (2n,)
+        ``K = (P B)^T`` [m/N x the units of ``Q``]: only its direction matters. Build it with :meth:`design`.
+    i_max, i_min : float, optional
+        On / off levels [A]; default the top / bottom of the plant's command range.
+    weight : str, optional
+        The ``Q`` the gain was designed with (for reports).
+    """
+
+    weight: str | None = None
+    name: str = "lyapunov"
+    realisation: ClassVar[int] = REAL_MR_SIGN
+
+    @classmethod
+    def design(cls, frame: ShearFrame, *, i_max: float | None = None, i_min: float | None = None,
+               name: str = "lyapunov") -> LyapunovControl:
+        """``P`` from ``A^T P + P A = -Q`` with the energy weighting ``Q = blockdiag(K, M) / 2``.
+
+        ``Q`` is the frame's vibratory energy in relative coordinates (the weighting of
+        :meth:`ClippedOptimal.lqr`, ``weight="energy"``), so that every state enters in joules and the design
+        has no free scale.
+
+        Parameters
+        ----------
+        frame : ShearFrame
+        i_max, i_min : float, optional
+            On / off levels [A]; default the top / bottom of the plant's command range.
+        name : str
+
+        Returns
+        -------
+        LyapunovControl
+        """
+        ss = frame.state_space()
+        Q = 0.5 * sla.block_diag(frame.K(), frame.M())
+        P = sla.solve_continuous_lyapunov(ss.A.T, -Q)
+        return cls(gain=P @ ss.B_f, i_max=i_max, i_min=i_min, weight="energy", name=name)
+
+    def describe(self, unit: str = "A") -> str:
+        q = "" if self.weight is None else f", Q: {self.weight}"
+        return f"Lyapunov on/off (A^T P + P A = -Q{q}), {self._levels(unit)}"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class MaximumEnergyDissipation(_ViscousLaw, _SignSwitch):
+    """Maximum energy dissipation (Jansen & Dyke 2000): on while the damper dissipates, ``i = i_max H(f xdot_d)``.
+
+    With the frame's relative vibratory energy ``V = (x^T K x + xdot^T M xdot) / 2`` as the Lyapunov function,
+    ``dV/dt = -xdot^T C xdot - xdot^T M 1 ag - f xdot_d`` (``xdot_d = w^T xdot`` the damper's velocity [m/s],
+    ``f`` [N] the measured damper force, positive with ``xdot_d`` when it dissipates); dropping the ground term,
+    the current that makes ``dV/dt`` most negative is ``i_max`` when ``f xdot_d > 0``, else the off level. The
+    rule is not "always on": after each reversal of ``xdot_d`` the MR force keeps its sign until the hysteretic
+    state ``z`` turns (``f xdot_d < 0``), and there the damper is switched off so that the force that pushes
+    the frame is the smallest. The switching function is ``f_des = c xdot_d`` (``c`` [N s/m] only scales it:
+    the rule is the same for every ``c > 0``).
+    """
+
+    name: str = "max_energy_dissipation"
+    description: ClassVar[str] = "MR on/off, on while dissipating: H(f xdot_d) (c = {c:.1f} N s/m scale only)"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class DecentralisedBangBang(_ViscousLaw, _SignSwitch):
+    """Decentralised bang-bang control (McClamroch & Gavin 1995), on/off on the damper's absolute velocity.
+
+    The Lyapunov function is the frame's total vibratory energy with the absolute floor velocities,
+    ``V = x^T K x / 2 + (xdot + 1 xdot_g)^T M (xdot + 1 xdot_g) / 2`` (``xdot_g`` the ground velocity [m/s]).
+    The damper force enters ``M (xddot + 1 xddot_g) = ... - w f``, so ``dV/dt`` holds
+    ``-(xdot + 1 xdot_g)^T w f`` and the on/off law that makes it most negative is
+    ``i = i_max H((xdot + 1 xdot_g)^T w f)``:
+
+    * damper between the ground and floor 1 (``w = e_1``, the reference frame): ``i = i_max H(f (xdot_1 +
+      xdot_g))``, the sign of the force times floor 1's *absolute* velocity (an on/off skyhook);
+    * damper between floors ``j-1`` and ``j`` (``w = e_j - e_{j-1}``, ``w^T 1 = 0``): ``i = i_max H(f (xdot_j -
+      xdot_{j-1}))``, the sign of the force times the damper's velocity, i.e. :class:`MaximumEnergyDissipation`.
+
+    With relative velocities only (the energy ``s^T blockdiag(K, M) s / 2``) both cases reduce to
+    :class:`MaximumEnergyDissipation`; the ground-velocity term is what makes this law differ. The kernel forms
+    ``f_des = c (xdot_d + (w^T 1) xdot_g)`` (``LAW_ABS_VISCOUS``; ``c`` [N s/m] only scales it) with the ground
+    velocity integrated from the ground acceleration (trapezoid at the controller rate, from rest at t = 0; a
+    noise-free channel) and switches ``H(f_des f)``.
+    """
+
+    name: str = "decentralised_bang_bang"
+    law: ClassVar[int] = LAW_ABS_VISCOUS
+    description: ClassVar[str] = ("MR on/off on the damper's absolute velocity: H(f (xdot_d + w^T 1 xdot_g)) "
+                                  "(c = {c:.1f} N s/m scale only)")
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ModulatedHomogeneousFriction(Controller):
+    """Modulated homogeneous friction (Inaudi 1997), realised by the Heaviside rule of :class:`HeavisideFNS`.
+
+    ``f_des = g |x_d(t_r)| sgn(xdot_d)``: a friction force [N] proportional to the damper displacement at the
+    last reversal ``t_r`` of the measured damper velocity (a memory; 0 before the first reversal), ``g`` [N/m].
+    Realised by ``i = i_max H((f_des - f) f)`` with the measured damper force ``f`` [N] (``i_max`` [A], default
+    the top of the plant's command range), else the off level. On a harmonic cycle of amplitude ``A`` the law
+    dissipates ``4 g A^2``, twice the friction part of F+NS at the same ``g`` (``(g/2) A`` over ``4 A``).
+    """
+
+    g: float = 4425.0
+    i_max: float | None = None
+    name: str = "modulated_friction"
+    law: ClassVar[int] = LAW_MHF
+    realisation: ClassVar[int] = REAL_MR_CLIPPED
+    description: ClassVar[str] = "MR on/off (Heaviside) tracking modulated homogeneous friction, g = {g:.0f} N/m"

@@ -32,12 +32,17 @@ from sysid.control.kernel_layout import (
     CS_I,
     CS_LEN,
     CS_PEAK,
+    CS_VG,
+    CS_VSGN,
+    CS_XREV,
     DM_SPENCER,
     IM_DELAY,
     IM_DRIVER,
     IM_SEED,
+    LAW_ABS_VISCOUS,
     LAW_FNS,
     LAW_LQR,
+    LAW_MHF,
     LAW_REFNN,
     LAW_VISCOUS,
     M_ACT,
@@ -79,6 +84,7 @@ from sysid.control.kernel_layout import (
     REAL_MR_CONST,
     REAL_MR_EXACT,
     REAL_MR_NN,
+    REAL_MR_SIGN,
     S_ENERGY,
     S_ERR2,
     S_F2,
@@ -272,9 +278,11 @@ def control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb
     slot = k % H
     xd = 0.0
     vd = 0.0
+    ws = 0.0  # sum of w: 1 for a damper anchored to the ground, 0 between two floors
     for j in range(n):
         xd += w[j] * st[j]
         vd += w[j] * st[n + j]
+        ws += w[j]
     real = int(p[P_REAL])
     law = int(p[P_LAW])
     z = st[2 * n + SX_Z]
@@ -329,6 +337,16 @@ def control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb
         else:
             for j in range(2 * n):
                 fd -= kg[j] * st[j]
+    elif law == LAW_ABS_VISCOUS:
+        fd = p[P_C] * (vm + ws * cs[CS_VG])
+    elif law == LAW_MHF:
+        # memory: |x_d| at the last reversal of the measured velocity (the sign of xdot changes)
+        sv = 1.0 if vm > 0.0 else (-1.0 if vm < 0.0 else 0.0)
+        if sv != 0.0 and sv != cs[CS_VSGN]:
+            if cs[CS_VSGN] != 0.0:
+                cs[CS_XREV] = abs(xm)
+            cs[CS_VSGN] = sv
+        fd = p[P_G] * cs[CS_XREV] * sv
     hist[CH_F, slot] = fd
     # ---- realisation: the command computed at this sample
     imax = p[P_IMAX]
@@ -364,6 +382,8 @@ def control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb
         cmd = ut
     elif real == REAL_MR_CLIPPED:
         cmd = imax if (fd - fm) * fm > 0.0 else imin
+    elif real == REAL_MR_SIGN:
+        cmd = imax if fd * fm > 0.0 else imin
     # ---- computation delay: apply the command of sample k - delay
     if delay > 0 and real != REAL_FORCE_CONT:
         L = cbuf.shape[0]
@@ -383,6 +403,14 @@ def control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb
 
 
 # ====================================================================== scenario loop
+@nb.njit(cache=True, inline="always")
+def _ground_velocity(cs, k, dt, ag_prev, ag):
+    """Advance the ground velocity ``cs[CS_VG]`` [m/s] to sample ``k`` (trapezoid on the sampled ground
+    accelerations ``ag_prev``, ``ag`` [m/s^2]; 0 at ``k = 0``: the ground starts at rest)."""
+    if k > 0:
+        cs[CS_VG] += 0.5 * dt * (ag_prev + ag)
+
+
 @nb.njit(cache=True)
 def _scenario(n_steps, dt, n_sub, rk_h, n, p, kg, s0, A, Bf, Bg, w, dkind, dpar, dplant, nsd, imp, rp, ci, cv, inv,
               ref, H, wmax, kind, exc, table, win, peaks, sq, mx, stats, msq, rec, dec, do_rec):
@@ -421,15 +449,18 @@ def _scenario(n_steps, dt, n_sub, rk_h, n, p, kg, s0, A, Bf, Bg, w, dkind, dpar,
     iz = 2 * n + SX_Z
     iy = 2 * n + SX_Y
     iu = 2 * n + SX_U
+    ag_prev = 0.0
     for k in range(n_steps + 1):
         if noisy:
             _fill_noise(rng, nsd, meas, nread)
+        ag = _ag(kind, exc, table, k, dt, 0.0)
+        _ground_velocity(cs, k, dt, ag_prev, ag)
+        ag_prev = ag
         xd, vd = control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb, dplant, meas, noisy,
                               cbuf, delay)
         f = cs[CS_FMEAS]
         fd = cs[CS_FDES]
         tk = k * dt
-        ag = _ag(kind, exc, table, k, dt, 0.0)
         inwin = tk >= t0 - 1e-9 and tk < t1 - 1e-9
         rk = -1
         if do_rec and k % dec == 0:

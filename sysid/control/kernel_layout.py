@@ -9,12 +9,18 @@ Codes
 Desired-force law (``LAW_*``, parameter slot ``P_LAW``):
     ``LAW_NONE`` no force, ``LAW_VISCOUS`` ``c xdot``, ``LAW_FNS`` the F+NS law
     ``(g/2)(Ahat sgn(xdot) - x)`` (:func:`sysid.models.reference.fns_normalised_scalar`), ``LAW_REFNN``
-    ``g`` times the reference network, ``LAW_LQR`` ``-K s``.
+    ``g`` times the reference network, ``LAW_LQR`` ``-K s`` (an LQR gain, or the Lyapunov switching row
+    ``K = B^T P``), ``LAW_ABS_VISCOUS`` ``c (xdot_d + (sum w) xdot_g)`` (the damper's velocity with the ground
+    velocity ``CS_VG`` added when the damper is anchored to the ground: the absolute velocity of floor 1 for the
+    reference frame), ``LAW_MHF`` ``g |x(t_r)| sgn(xdot)`` (modulated homogeneous friction, ``t_r`` the last
+    velocity reversal, ``CS_XREV``).
 Realisation (``REAL_*``, slot ``P_REAL``):
     ``REAL_FORCE_CONT`` ideal force acting continuously (``c xdot``), ``REAL_FORCE_ZOH`` ideal force held
     between samples; the MR damper (every code ``>= REAL_MR_CONST``) at a constant current
     (``REAL_MR_CONST``), through the inverse network (``REAL_MR_NN``), the exact inverse
-    (``REAL_MR_EXACT``) or on/off clipped-optimal switching (``REAL_MR_CLIPPED``).
+    (``REAL_MR_EXACT``), on/off clipped-optimal switching ``i_max H((f_des - f) f)`` (``REAL_MR_CLIPPED``) or
+    on/off sign switching ``i_max H(f_des f)`` (``REAL_MR_SIGN``: Lyapunov, bang-bang, maximum energy
+    dissipation; ``f_des`` is then a switching function with the units of a force, not a force to track).
 Amplitude estimate of the F+NS law (``AMP_*``, slot ``P_AMP``):
     ``AMP_PEAK`` the last local peak of ``|x|`` (previous or current half-cycle), ``AMP_ENERGY``
     ``sqrt(x^2 + (xdot/omega)^2)`` (:func:`sysid.models.reference.energy_amplitude_scalar`).
@@ -69,6 +75,10 @@ Controller state (``CS_*``, length ``CS_LEN``)::
     CS_AX2   sign of x at the last sample              CS_FZ   held ideal force [N]
     CS_I     held commanded current [A]                CS_FDES desired force at this sample [N]
     CS_FMEAS measured (realised) force at this sample [N]
+    CS_VG    ground velocity [m/s]: the trapezoidal integral of the ground acceleration at the controller
+             samples, from rest at t = 0 (updated by the scenario loop before each controller step)
+    CS_XREV  |x_d| at the last reversal of the measured damper velocity [m] (0 before the first)
+    CS_VSGN  sign of the measured damper velocity at the last sample (0 before the first nonzero one)
 
 Measured channels (``MS_*``, length ``N_MS_FIXED + 2n``; the layout of the sensor-noise row ``NSD[b]`` and of
 the channel sums of squares ``MSQ[b]``): ``MS_XD`` damper displacement [m], ``MS_VD`` damper velocity [m/s],
@@ -126,8 +136,9 @@ ground acceleration and the Spencer internal displacement ``y``; ``N_REC_EXTRA``
 from __future__ import annotations
 
 # ------------------------------------------------------------------ codes
-LAW_NONE, LAW_VISCOUS, LAW_FNS, LAW_REFNN, LAW_LQR = 0, 1, 2, 3, 4
-REAL_FORCE_CONT, REAL_FORCE_ZOH, REAL_MR_CONST, REAL_MR_NN, REAL_MR_EXACT, REAL_MR_CLIPPED = 0, 1, 2, 3, 4, 5
+LAW_NONE, LAW_VISCOUS, LAW_FNS, LAW_REFNN, LAW_LQR, LAW_ABS_VISCOUS, LAW_MHF = 0, 1, 2, 3, 4, 5, 6
+(REAL_FORCE_CONT, REAL_FORCE_ZOH, REAL_MR_CONST, REAL_MR_NN, REAL_MR_EXACT, REAL_MR_CLIPPED,
+ REAL_MR_SIGN) = 0, 1, 2, 3, 4, 5, 6
 AMP_PEAK, AMP_ENERGY = 0, 1
 EXC_HARMONIC, EXC_SAMPLED = 0, 1
 DM_CLASSIC, DM_SPENCER = 0, 1
@@ -147,8 +158,8 @@ BW_AA, BW_AB, BW_AC, BW_AD, BW_C0A, BW_C0B, BW_ETA, BW_GAMMA, BW_BETA, BW_A, BW_
 SX_Z, SX_Y, SX_U, SX_D = 0, 1, 2, 3
 N_DAMPER_STATES = 4
 
-CS_PEAK, CS_AX1, CS_AX2, CS_FZ, CS_I, CS_FDES, CS_FMEAS = range(7)
-CS_LEN = 8
+CS_PEAK, CS_AX1, CS_AX2, CS_FZ, CS_I, CS_FDES, CS_FMEAS, CS_VG, CS_XREV, CS_VSGN = range(10)
+CS_LEN = 10
 
 CH_X, CH_V, CH_F, CH_FMEAS, CH_SELF_INV, CH_SELF_REF = range(6)
 N_CHANNELS = 6

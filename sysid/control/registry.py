@@ -21,7 +21,16 @@ from typing import Literal
 from sysid._errors import DataError
 from sysid.control import controllers as C
 from sysid.control.calibration import Calibration
-from sysid.control.kernel_layout import LAW_LQR, LAW_NONE, LAW_REFNN, REAL_FORCE_CONT, REAL_MR_CLIPPED, REAL_MR_NN
+from sysid.control.kernel_layout import (
+    LAW_ABS_VISCOUS,
+    LAW_LQR,
+    LAW_NONE,
+    LAW_REFNN,
+    REAL_FORCE_CONT,
+    REAL_MR_CLIPPED,
+    REAL_MR_NN,
+    REAL_MR_SIGN,
+)
 from sysid.control.plant import Plant
 from sysid.control.policy import MLPPolicy, policy_force_history, with_force_history
 from sysid.control.structure import ShearFrame, reference_frame
@@ -150,14 +159,15 @@ class ControllerEntry:
 
     @property
     def sensors(self) -> tuple[str, ...]:
-        """What it reads: ``"x_d"``, ``"v_d"`` (damper displacement, velocity), ``"f"`` (damper force),
-        ``"state"`` (every floor's displacement and velocity); empty for a constant command or a passive
-        device. Of the class: an inverse network prepared with the measured force history reads ``"f"`` too."""
+        """What it reads: ``"x_d"``, ``"v_d"`` (damper displacement, velocity), ``"v_g"`` (ground velocity),
+        ``"f"`` (damper force), ``"state"`` (every floor's displacement and velocity); empty for a constant
+        command or a passive device. Of the class: an inverse network prepared with the measured force history
+        reads ``"f"`` too."""
         law, real = self.kernel_code
         if real == REAL_FORCE_CONT or law == LAW_NONE:
             return ()
-        reads = ("state",) if law == LAW_LQR else ("x_d", "v_d")
-        return reads + (("f",) if real == REAL_MR_CLIPPED else ())
+        reads = ("state",) if law == LAW_LQR else ("x_d", "v_d") + (("v_g",) if law == LAW_ABS_VISCOUS else ())
+        return reads + (("f",) if real in (REAL_MR_CLIPPED, REAL_MR_SIGN) else ())
 
 
 # ---------------------------------------------------------------------- the variants of each controller
@@ -204,6 +214,27 @@ def _clipped(ctx: VariantContext) -> dict[str, C.Controller]:
     return {f"r={r:g}": C.ClippedOptimal.lqr(ctx.frame, r=r * r_scale, weight=ctx.clip_weight, i_max=ctx.plant.on,
                                             i_min=ctx.plant.off)
             for r in ctx.clip_r}
+
+
+def _lyapunov(ctx: VariantContext) -> dict[str, C.Controller]:
+    return {"q_energy": C.LyapunovControl.design(ctx.frame, i_max=ctx.plant.on, i_min=ctx.plant.off)}
+
+
+def _switch_on_velocity(cls: type[C.Controller]) -> Callable[[VariantContext], dict[str, C.Controller]]:
+    """One variant; ``c`` (the formula's optimum) only scales the switching function, not the rule."""
+    def build(ctx: VariantContext) -> dict[str, C.Controller]:
+        return {"c_formula": cls(c=ctx.calibration.c_opt_formula)}
+    return build
+
+
+def _modulated_friction(ctx: VariantContext) -> dict[str, C.Controller]:
+    """The F+NS gains, and half of each (the same energy per cycle as F+NS's friction part)."""
+    cal = ctx.calibration
+    out = {}
+    for k, g in (("formula", cal.g_opt_formula), ("exact", cal.g_opt_exact)):
+        out[f"g_{k}"] = C.ModulatedHomogeneousFriction(g=g)
+        out[f"g_{k}_half"] = C.ModulatedHomogeneousFriction(g=0.5 * g)
+    return out
 
 
 def _exact_viscous(ctx: VariantContext) -> dict[str, C.Controller]:
@@ -262,6 +293,19 @@ REGISTRY: tuple[ControllerEntry, ...] = (
     ControllerEntry("heaviside_fns", "Heaviside F+NS (MR on/off, no inverse)", C.HeavisideFNS, _fns(C.HeavisideFNS),
                     Headline("harmonic", among=_GAINS, selection="lower harmonic x5 of g_formula / g_exact"),
                     selection_rank=7, evaluated=False),
+    ControllerEntry("lyapunov", "Lyapunov (MR on/off)", C.LyapunovControl, _lyapunov,
+                    Headline("only", selection="one design: Q the frame's energy"), selection_rank=8),
+    ControllerEntry("decentralised_bang_bang", "Decentralised bang-bang (MR on/off)", C.DecentralisedBangBang,
+                    _switch_on_velocity(C.DecentralisedBangBang),
+                    Headline("only", selection="one rule (no tuning): H(f x 'absolute damper velocity')"),
+                    selection_rank=9),
+    ControllerEntry("max_energy_dissipation", "Maximum energy dissipation (MR on/off)",
+                    C.MaximumEnergyDissipation, _switch_on_velocity(C.MaximumEnergyDissipation),
+                    Headline("only", selection="one rule (no tuning): H(f xdot_d)"), selection_rank=10),
+    ControllerEntry("modulated_friction", "Modulated homogeneous friction (MR on/off)",
+                    C.ModulatedHomogeneousFriction, _modulated_friction,
+                    Headline("sweep", selection="lowest sweep-peak x5 over g in {g_F+NS, g_F+NS / 2} (formula, exact)"),
+                    selection_rank=11),
     ControllerEntry("exact_inverse_viscous", "MR + exact inverse, viscous (diagnostic)", C.ExactInverseViscous,
                     _exact_viscous, Headline("only"), family="diagnostic"),
     ControllerEntry("fns_nn_inverse", "MR + inverse NN, ideal F+NS law (diagnostic)", C.FNSNNInverse,
