@@ -16,9 +16,13 @@ from sysid.control.controllers import (
     NNMRC,
     ClippedOptimal,
     ConstantCurrent,
+    DecentralisedBangBang,
     ExactInverseFNS,
     HeavisideFNS,
     IdealFNS,
+    LyapunovControl,
+    MaximumEnergyDissipation,
+    ModulatedHomogeneousFriction,
     NoDamper,
     PassiveViscous,
     ViscousNNInverse,
@@ -232,6 +236,97 @@ def test_heaviside_fns_switches_on_exactly_when_the_missing_force_has_the_damper
     x5 = [r.metrics()["x5"] for r in loop.run([harmonic_scenario(c, exc, n_transient=50, n_measure=6)
                                                for c in (ctl, ConstantCurrent(current=loop.plant.off))])]
     assert x5[0] < 0.5 * x5[1]
+
+
+def _baselines(loop, cal):
+    """The semi-active baselines of the literature, by result key (one variant each)."""
+    return {"lyapunov": LyapunovControl.design(loop.frame),
+            "decentralised_bang_bang": DecentralisedBangBang(c=cal.c_opt_formula),
+            "max_energy_dissipation": MaximumEnergyDissipation(c=cal.c_opt_formula),
+            "modulated_friction": ModulatedHomogeneousFriction(g=cal.g_opt_formula)}
+
+
+@pytest.fixture(scope="module")
+def baseline_x5(loop, cal):
+    """Harmonic-case x5 [m] of each baseline and of the passive-off damper (the off level), in one batch."""
+    ctls = {**_baselines(loop, cal), "off": ConstantCurrent(current=loop.plant.off)}
+    res = loop.run([harmonic_scenario(c, paper_harmonic(), n_transient=50, n_measure=6) for c in ctls.values()])
+    return {k: r.metrics()["x5"] for k, r in zip(ctls, res, strict=True)}
+
+
+def _on_exactly_when(loop, R, cond):
+    """The recorded command is the on level exactly where ``cond`` holds, else the off level. The command
+    recorded at sample k is the one computed from the measurements of sample k and held over [k, k+1), so the
+    condition is checked on the same sample."""
+    assert cond.any() and (~cond).any()
+    assert np.array_equal(R.current, np.where(cond, loop.plant.on, loop.plant.off))
+
+
+def test_lyapunov_switches_on_when_it_makes_dv_dt_most_negative(loop, cal, baseline_x5):
+    """i = i_max H(-s^T P B f), A^T P + P A = -Q (Q the energy); P solved here by the Kronecker form."""
+    fr = loop.frame
+    ctl = _baselines(loop, cal)["lyapunov"]
+    ss = fr.state_space()
+    m = 2 * fr.n
+    Q = 0.5 * np.block([[fr.K(), np.zeros((fr.n, fr.n))], [np.zeros((fr.n, fr.n)), fr.M()]])
+    eye = np.eye(m)
+    P = np.linalg.solve(np.kron(eye, ss.A.T) + np.kron(ss.A.T, eye), -Q.ravel()).reshape(m, m)
+    np.testing.assert_allclose(ctl.gain, P @ ss.B_f, rtol=1e-8, atol=1e-9 * np.abs(P @ ss.B_f).max())
+    R = loop.simulate(ctl, paper_harmonic(), n_transient=10, n_measure=4).response
+    # the switching function -s^T P B with s = [x, xdot]; xdot by central differences of the recorded x
+    xdot = np.gradient(R.x, R.time, axis=0)
+    sw = -(np.hstack([R.x, xdot]) @ (P @ ss.B_f))
+    inner = slice(1, -1)
+    assert np.max(np.abs(R.force_des[inner] - sw[inner])) < 0.02 * np.abs(sw).max()
+    _on_exactly_when(loop, R, R.force_des * R.force > 0)
+    assert baseline_x5["lyapunov"] < 0.3 * baseline_x5["off"]
+
+
+def test_decentralised_bang_bang_switches_on_the_absolute_velocity_of_floor_one(loop, cal, baseline_x5):
+    """Damper between the ground and floor 1: i = i_max H(f (xdot_1 + xdot_g)), xdot_g integrated from ag."""
+    ctl = _baselines(loop, cal)["decentralised_bang_bang"]
+    R = loop.simulate(ctl, kanai_tajimi(20.0, seed=1)).response
+    dt = R.time[1] - R.time[0]
+    vg = np.concatenate([[0.0], np.cumsum(0.5 * dt * (R.ag[1:] + R.ag[:-1]))])
+    v_abs = R.damper_v + vg
+    np.testing.assert_allclose(R.force_des, ctl.c * v_abs, rtol=1e-9, atol=1e-9 * np.abs(ctl.c * v_abs).max())
+    _on_exactly_when(loop, R, v_abs * R.force > 0)
+    # the ground velocity matters: on a fair share of samples the rule differs from H(f xdot_d)
+    assert np.mean((v_abs * R.force > 0) != (R.damper_v * R.force > 0)) > 0.05
+    assert baseline_x5["decentralised_bang_bang"] < 0.3 * baseline_x5["off"]
+
+
+def test_maximum_energy_dissipation_is_on_exactly_while_the_damper_dissipates(loop, cal, baseline_x5):
+    """i = i_max H(f xdot_d); not trivially always on: off after the reversals, where f xdot_d < 0."""
+    ctl = _baselines(loop, cal)["max_energy_dissipation"]
+    R = loop.simulate(ctl, kanai_tajimi(20.0, seed=1)).response
+    dissipating = R.force * R.damper_v > 0
+    _on_exactly_when(loop, R, dissipating)
+    assert 0.05 < np.mean(R.current == loop.plant.off) < 0.95
+    assert baseline_x5["max_energy_dissipation"] < 0.3 * baseline_x5["off"]
+
+
+def test_modulated_friction_remembers_the_displacement_at_the_last_reversal(loop, cal, baseline_x5):
+    """f_des = g |x_d(t_r)| sgn(xdot_d), t_r the last velocity reversal; realised by i = i_max H((f_des - f) f)."""
+    ctl = _baselines(loop, cal)["modulated_friction"]
+    R = loop.simulate(ctl, paper_harmonic(), n_transient=10, n_measure=4).response
+    sv = np.sign(R.damper_v)
+    xrev = np.zeros_like(R.damper_x)
+    last, mem = 0.0, 0.0
+    for k, s in enumerate(sv):  # the memory, written independently of the kernel
+        if s != 0.0 and s != last:
+            mem = abs(R.damper_x[k]) if last != 0.0 else mem
+            last = s
+        xrev[k] = mem
+    np.testing.assert_allclose(R.force_des, ctl.g * xrev * sv, rtol=1e-12, atol=0)
+    # a reversal is a displacement extremum: the memory never exceeds the largest |x_d| so far, and the
+    # largest memory of the last cycles is their peak |x_d| (within 1 %; the velocity also chatters while the
+    # damper sticks, which refreshes the memory mid-stroke)
+    assert np.all(xrev <= np.maximum.accumulate(np.abs(R.damper_x)) * (1 + 1e-12))
+    last = R.time >= R.time[-1] - 2 * paper_harmonic().period
+    assert xrev[last].max() == pytest.approx(np.abs(R.damper_x[last]).max(), rel=0.01)
+    _on_exactly_when(loop, R, (R.force_des - R.force) * R.force > 0)
+    assert baseline_x5["modulated_friction"] < 0.3 * baseline_x5["off"]
 
 
 def test_fns_desired_force_is_always_dissipative(loop, cal):

@@ -727,6 +727,8 @@ class ModulatedHomogeneousFriction(Controller):
     Realised by ``i = i_max H((f_des - f) f)`` with the measured damper force ``f`` [N] (``i_max`` [A], default
     the top of the plant's command range), else the off level. On a harmonic cycle of amplitude ``A`` the law
     dissipates ``4 g A^2``, twice the friction part of F+NS at the same ``g`` (``(g/2) A`` over ``4 A``).
+    A reversal is a sign change of the sampled velocity: while the damper sticks the velocity chatters and
+    refreshes the memory mid-stroke (as the sampled ideal F+NS law chatters, module docstring).
     """
 
     g: float = 4425.0

@@ -304,7 +304,7 @@ REGISTRY: tuple[ControllerEntry, ...] = (
                     Headline("only", selection="one rule (no tuning): H(f xdot_d)"), selection_rank=10),
     ControllerEntry("modulated_friction", "Modulated homogeneous friction (MR on/off)",
                     C.ModulatedHomogeneousFriction, _modulated_friction,
-                    Headline("sweep", selection="lowest sweep-peak x5 over g in {g_F+NS, g_F+NS / 2} (formula, exact)"),
+                    Headline("sweep", selection="lowest sweep-peak x5 over g = g_F+NS and g_F+NS / 2 (formula, exact)"),
                     selection_rank=11),
     ControllerEntry("exact_inverse_viscous", "MR + exact inverse, viscous (diagnostic)", C.ExactInverseViscous,
                     _exact_viscous, Headline("only"), family="diagnostic"),
