@@ -16,6 +16,10 @@ ExactInverseViscous    f = c xdot                  MR damper, exact inverse (dia
 FNSNNInverse           F+NS                        MR damper, inverse network (diagnostic: inverse-net error)
 ClippedOptimal         f_c = -K s (LQR)            MR damper, on/off i = i_on H((f_c - f) f)  (Dyke 1996)
 HeavisideFNS           F+NS                        MR damper, on/off i = i_on H((f_des - f) f), no inverse model
+LyapunovControl        f_des = -B^T P s            MR damper, on/off i = i_on H(f_des f)  (Leitmann 1994)
+DecentralisedBangBang  f_des = c (xdot_d + xdot_g)  MR damper, on/off i = i_on H(f_des f)  (McClamroch & Gavin 1995)
+MaximumEnergyDissip.   f_des = c xdot_d            MR damper, on/off i = i_on H(f_des f)  (Jansen & Dyke 2000)
+ModulatedHomog.Fric.   g |x_d(t_r)| sgn(xdot_d)    MR damper, on/off i = i_on H((f_des - f) f)  (Inaudi 1997)
 =====================  ==========================  ===========================================================
 
 :class:`ReferenceNNExactInverse` (the reference network's force through the exact inverse) is the

@@ -25,6 +25,13 @@ variants, its headline rule and its place in the report and the robustness study
                         harmonic ``x5``
 ``clipped_optimal``     Dyke et al. (1996) clipped-optimal control, LQR weight ``r`` tuned by a grid for the
                         lowest sweep-peak ``x5``
+``lyapunov``            Lyapunov on/off control (Leitmann 1994), ``i = i_max H(-s^T P B f)``, ``A^T P + P A = -Q``
+                        with ``Q`` the frame's energy; one design
+``decentralised_bang_bang``  McClamroch & Gavin (1995): on when ``f`` has the sign of the damper's absolute
+                        velocity (floor 1 plus the ground for the reference frame); no tuning
+``max_energy_dissipation``  Jansen & Dyke (2000): on while the damper dissipates, ``H(f xdot_d)``; no tuning
+``modulated_friction``  Inaudi (1997) modulated homogeneous friction ``g |x_d(t_r)| sgn(xdot_d)`` by the Heaviside
+                        rule; ``g`` the F+NS gains and their halves, headline: lowest sweep-peak ``x5``
 
 Every controller's variants are reported under ``variants``; the F+NS amplitude estimate is
 ``sqrt(x^2 + (xdot/omega1)^2)`` (``"energy"``, docs/method.md section 3), with the last-peak estimate as a
