@@ -72,6 +72,7 @@ from sysid.control.kernel_layout import (
     CS_FZ,
     CS_I,
     CS_LEN,
+    CS_VG,
     DM_SPENCER,
     EXC_HARMONIC,
     EXC_SAMPLED,
@@ -681,11 +682,15 @@ def simulate_solve_ivp(loop: ClosedLoop, controller: Controller, excitation: Exc
 
     out = np.zeros((N + 1, 2 * n + N_REC_EXTRA))
     invt, reft = inv.astuple(), ref.astuple()
+    ag_prev = 0.0
     for k in range(N + 1):
+        ag = ag_of(k * dt, k)
+        if k > 0:  # the ground velocity a controller may read, as the kernel integrates it (trapezoid, from rest)
+            cs[CS_VG] += 0.5 * dt * (ag_prev + ag)
+        ag_prev = ag
         xd, vd = control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, invt, reft, ba, bb, dpar, meas, False,
                               cbuf, 0)
         f = cs[CS_FMEAS]
-        ag = ag_of(k * dt, k)
         s = st[: 2 * n]
         out[k, :n] = s[:n]
         out[k, n : 2 * n] = A[n:] @ s + Bf[n:] * f + (Bg[n:] + 1.0) * ag
