@@ -43,7 +43,7 @@ class Artefact:
         What the folder holds.
     model : object
         The simulator (:class:`~sysid.models.bouc_wen.ClassicBoucWen`, ``SpencerBoucWen`` or a per-current
-        model), the :class:`~sysid.models.narx.NARXRegressor`, or the :class:`~sysid.control.policy.MLPPolicy`.
+        model), the :class:`~sysid.train.NARXRegressor`, or the :class:`~sysid.control.policy.MLPPolicy`.
     card : dict
         ``card.json`` (empty when the folder has none, e.g. a bare exported policy).
     path : Path
@@ -65,7 +65,7 @@ def load(folder: str | os.PathLike, *, role: str = "model") -> Artefact:
 
         model: Any = load_model(f.parent)
     elif kind == "network":
-        from sysid.models.narx import NARXRegressor
+        from sysid.train import NARXRegressor
 
         model = NARXRegressor.load(f.parent)
     else:

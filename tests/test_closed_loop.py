@@ -307,7 +307,7 @@ def test_policy_formats_agree():
     a = MLPPolicy.from_lags(layers=layers, inputs=["v", "f"], lags={"v": [0, 1, 2], "f": [0, 1, 2]},
                             transforms={"v": "abs", "f": "abs"}, lag_step=2, x_min=lo, x_max=hi, y_min=0.0,
                             y_max=2.0, clip=(0.0, 2.0), output="i")
-    # the numpy_weights() layout of sysid.models.narx
+    # the numpy_weights() layout of sysid.train.NARXRegressor
     shift, scale = 0.5 * (lo + hi), 2.0 / (hi - lo)
     regs = [{"signal": s, "transform": "abs", "shift": 2 * k} for s in ("v", "f") for k in range(3)]
     c = policy_from_narx(type("M", (), {"numpy_weights": lambda self: {
@@ -366,15 +366,14 @@ def test_policy_save_and_load(tmp_path, nets):
 
 def test_policy_from_the_repository_narx_regressor(tmp_path):
     """The repository's NARXRegressor (numpy_weights layout, output feedback) converts exactly."""
-    narx = pytest.importorskip("sysid.models.narx")
-    if not hasattr(narx.NARXRegressor, "numpy_weights"):
-        pytest.skip("NARXRegressor has no numpy_weights() in this build")
+    from sysid.train import LMOptions, NARXRegressor
+
     rng = np.random.default_rng(0)
     n = 1500
     rec = {"v": 0.05 * rng.normal(size=n), "f": 10 * rng.normal(size=n)}
     rec["i"] = np.clip(np.abs(rec["f"]) / 20 + np.abs(rec["v"]), 0, 2)
-    m = narx.NARXRegressor(inputs=["v", "f"], output="i", lags={"v": [0, 1, 2, 3], "f": [0, 1, 2, 3], "i": [1]},
-                           transforms={"v": "abs", "f": "abs"}, hidden=(4,), epochs=3, clip=(0.0, 2.0))
+    m = NARXRegressor(inputs=["v", "f"], output="i", lags={"v": [0, 1, 2, 3], "f": [0, 1, 2, 3], "i": [1]},
+                      transforms={"v": "abs", "f": "abs"}, hidden=(4,), lm=LMOptions(epochs=3), clip=(0.0, 2.0))
     m.fit([rec])
     pol = policy_from_narx(m, name="inverse")
     want = m.predict([rec], mode="one-step")

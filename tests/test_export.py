@@ -166,15 +166,15 @@ def test_c_inverse_matches_one_step_prediction_over_10000_steps(inverse, tmp_pat
 def narx_card(tmp_path_factory):
     """A small NARX with output feedback, trained here in about a second, saved as a network card."""
     from sysid._io import write_json
-    from sysid.models.narx import NARXRegressor
+    from sysid.train import LMOptions, NARXRegressor
 
     rng = np.random.default_rng(3)
     u = rng.uniform(-1, 1, 3000)
     y = np.zeros_like(u)
     for k in range(2, u.size):  # a stable nonlinear ARX system
         y[k] = 0.6 * y[k - 1] - 0.1 * y[k - 2] + np.tanh(u[k - 1]) + 0.05 * rng.standard_normal()
-    model = NARXRegressor(inputs=["u"], output="y", lags={"u": [0, 1, 2], "y": [1, 2]}, hidden=(6,), epochs=30,
-                          seed=0).fit({"u": u[:2000], "y": y[:2000]})
+    model = NARXRegressor(inputs=["u"], output="y", lags={"u": [0, 1, 2], "y": [1, 2]}, hidden=(6,),
+                          lm=LMOptions(epochs=30), seed=0).fit({"u": u[:2000], "y": y[:2000]})
     folder = tmp_path_factory.mktemp("narx")
     model.save(folder)
     write_json(folder / "card.json", {"model_type": "narx", "model_path": ".", "inputs": ["u"], "output": "y"})

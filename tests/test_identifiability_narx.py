@@ -25,7 +25,8 @@ import torch
 from scipy.integrate import solve_ivp
 
 from sysid.models.bouc_wen import ClassicBoucWen
-from sysid.models.narx import NARXRegressor, lagged_matrix
+from sysid.models.narx import lagged_matrix
+from sysid.train import LMOptions, NARXRegressor
 
 pytestmark = pytest.mark.identifiability
 
@@ -68,7 +69,8 @@ def test_polynomial_narx_reaches_the_true_systems_floors():
     sigma = 0.02
     train = [polynomial_narx(2000, rng, sigma)[0] for _ in range(2)]
     test, clean = polynomial_narx(3000, rng, sigma)
-    m = NARXRegressor(inputs=["u"], output="y", lags={"u": [1, 2], "y": [1, 2]}, hidden=(8,), seed=0, epochs=200)
+    m = NARXRegressor(inputs=["u"], output="y", lags={"u": [1, 2], "y": [1, 2]}, hidden=(8,), seed=0,
+                      lm=LMOptions(epochs=200))
     m.fit(train)
     k0 = m.max_shift_
     floor_one = sigma / np.std(test["y"][k0:])
@@ -133,7 +135,7 @@ def test_nonlinear_oscillator_recovered_in_one_step_and_free_run():
     train = [duffing(60.0, rng, sigma)[0] for _ in range(2)]
     test, clean = duffing(40.0, rng, sigma)
     m = NARXRegressor(inputs=["u"], output="y", lags={"u": [1, 2, 3], "y": [1, 2, 3]}, hidden=(10,), seed=0,
-                      epochs=300)
+                      lm=LMOptions(epochs=300))
     m.fit(train)
     lin = nrmse(_linear_arx_free_run(train, test, 3), clean)
     assert nrmse(m.predict(test, mode="free-run"), clean) <= 0.05 * lin
@@ -203,7 +205,7 @@ def test_inverse_network_against_the_exact_inverse_on_held_out_motion():
         x, v = _sum_of_sines(rng, t, 4, (0.5, 2.5), (1e-3, 4e-3))
         i = _held_current(rng, t.size)
         train.append({"v": v, "f": m.force(DT, x, v, i) + rng.normal(0, 0.2, t.size), "i": i})
-    net = make_inverse_model(hidden=(10,), seed=0, epochs=300, sample_stride=4, max_fail=30)
+    net = make_inverse_model(hidden=(10,), seed=0, lm=LMOptions(epochs=300, max_fail=30), sample_stride=4)
     net.fit(train)
 
     spec = {"v": [0, 1, 2, 3], "f": [0, 1, 2, 3]}
@@ -255,7 +257,7 @@ def test_reference_network_realises_the_fns_law_off_its_grid():
 
     frame = reference_frame()
     f1 = frame.modal().omega0 / (2 * np.pi)
-    model, _, _ = fit_reference(f1, lag_step=10, hidden=(10, 10), seed=0, epochs=100, sample_stride=4)
+    model, _, _ = fit_reference(f1, lag_step=10, hidden=(10, 10), seed=0, lm=LMOptions(epochs=100), sample_stride=4)
     cal = calibrate(frame)
     for a in (1.7e-3, 5.1e-3, 9.1e-3):
         for row in reference_frequency_response(model, f1, amplitude=a, ratios=(0.85, 1.05, 1.25, 1.35)):

@@ -1,4 +1,4 @@
-"""Tests of the NARX and MLP estimators (sysid.models.narx, sysid.models.mlp)."""
+"""Tests of the NARX and MLP estimators (sysid.train.narx, sysid.train.mlp) and their models (sysid.models)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import pytest
 from sklearn.base import clone
 
 from sysid._errors import DataError
-from sysid.models.mlp import LMMLPRegressor, NumpyMLP, fit_normalization, nguyen_widrow_init
-from sysid.models.narx import NARXRegressor, lagged_matrix, regressor_specs
+from sysid.models.mlp import NumpyMLP, fit_normalization, nguyen_widrow_init
+from sysid.models.narx import lagged_matrix, regressor_specs
+from sysid.train import LMMLPRegressor, LMOptions, NARXRegressor
 
 SIGMA = 0.02
 
@@ -131,7 +132,7 @@ def test_lagged_matrix_values_lag_step_and_transforms():
 def test_regressors_never_cross_record_boundaries():
     r1 = {"u": np.arange(5.0), "y": np.arange(5.0) + 100}
     r2 = {"u": np.arange(4.0) + 1000, "y": np.arange(4.0) + 2000}
-    m = _model(lags={"u": [0, 2], "y": [1]}, epochs=1)
+    m = _model(lags={"u": [0, 2], "y": [1]}, lm=LMOptions(epochs=1))
     m.regressors_ = m._spec()
     m.max_shift_ = 2
     Phi, Y = m._stack([r1, r2], "records")
@@ -144,14 +145,14 @@ def test_regressors_never_cross_record_boundaries():
 
 def test_dataframe_records_and_units(system):
     recs = [pd.DataFrame(r) for r in system["train"]]
-    m = _model(units={"u": "V", "y": "mm"}, epochs=30).fit(recs)
+    m = _model(units={"u": "V", "y": "mm"}, lm=LMOptions(epochs=30)).fit(recs)
     p = m.predict(pd.DataFrame(system["test"]))
     assert isinstance(p, np.ndarray) and p.shape == system["test"]["u"].shape
     assert isinstance(m.predict([system["test"], system["test"]]), list)
 
 
 def test_clip_bounds_predictions(system):
-    m = _model(clip=(0.0, 0.5), epochs=50).fit(system["train"])
+    m = _model(clip=(0.0, 0.5), lm=LMOptions(epochs=50)).fit(system["train"])
     for mode in ("one-step", "free-run"):
         p = m.predict(system["test"], mode=mode)
         ok = np.isfinite(p)
@@ -162,7 +163,8 @@ def test_nfir_model_without_output_feedback():
     rng = np.random.default_rng(5)
     u = rng.uniform(-1, 1, 2000)
     y = np.r_[0.0, np.tanh(2 * u[:-1])]
-    m = NARXRegressor(inputs=["u"], output="y", lags={"u": [1]}, hidden=(5,), epochs=200).fit({"u": u, "y": y})
+    m = NARXRegressor(inputs=["u"], output="y", lags={"u": [1]}, hidden=(5,), lm=LMOptions(epochs=200))
+    m.fit({"u": u, "y": y})
     p = m.predict({"u": u}, mode="free-run")  # no output column needed without feedback
     assert nrmse(p, y) < 0.01
 
@@ -192,7 +194,7 @@ def test_mlp_save_load_and_basic_fit(tmp_path):
     m2 = LMMLPRegressor.load(tmp_path / "mlp")
     np.testing.assert_array_equal(m2.predict(X), m.predict(X))
     Y2 = np.c_[y, -y]
-    mm = LMMLPRegressor(hidden=(8,), normalize="standard", epochs=50).fit(X, Y2)
+    mm = LMMLPRegressor(hidden=(8,), normalize="standard", lm=LMOptions(epochs=50)).fit(X, Y2)
     assert mm.predict(X).shape == (800, 2)
     mm.save(tmp_path / "mlp2")
     np.testing.assert_array_equal(LMMLPRegressor.load(tmp_path / "mlp2").predict(X), mm.predict(X))
@@ -206,36 +208,44 @@ def test_mlp_bayesian_regularization_and_explicit_validation():
     rng = np.random.default_rng(2)
     X = rng.uniform(-1, 1, (300, 1))
     y = np.sin(3 * X[:, 0]) + 0.1 * rng.standard_normal(300)
-    m = LMMLPRegressor(hidden=(20,), regularization="bayes", val_fraction=0.0, epochs=200).fit(X, y)
+    m = LMMLPRegressor(hidden=(20,), lm=LMOptions(regularization="bayes", epochs=200), val_fraction=0.0).fit(X, y)
     assert m.result_.gamma < m.result_.n_params
     Xt = np.linspace(-1, 1, 100)[:, None]
     assert np.mean((m.predict(Xt) - np.sin(3 * Xt[:, 0])) ** 2) < 0.01
     m2 = LMMLPRegressor(hidden=(5,)).fit(X[:200], y[:200], validation=(X[200:], y[200:]))
     assert m2.result_.n_residuals == 200
-    with pytest.warns(DeprecationWarning, match="validation="):
-        m3 = LMMLPRegressor(hidden=(5,)).fit(X[:200], y[:200], X[200:], y[200:])
-    assert all(np.array_equal(p, q) for (p, _), (q, _) in zip(m2.weights_, m3.weights_, strict=True))
+    with pytest.raises(TypeError):  # one spelling of the validation data: validation=(X_val, y_val)
+        LMMLPRegressor(hidden=(5,)).fit(X[:200], y[:200], X[200:], y[200:])
 
 
-def test_lm_options_object_equals_flat_keywords(tmp_path, system):
-    """lm=LMOptions(...) and the old flat keywords are one code path: identical weights; a clash raises."""
-    from sysid.train import LMOptions
+def test_lm_options_are_spelled_once_and_old_configs_load(tmp_path, system):
+    """``lm=LMOptions(...)`` is the one spelling of the LM options: a flat keyword (``mu=``) is no parameter, an
+    ``lm`` that is not an LMOptions raises; a config written when the options were flat parameters loads with
+    them folded into ``lm`` (same options, same predictions)."""
+    import json
 
     val = system["train"][2]
-    a = _model(epochs=15, mu=1e-2).fit(system["train"][:2], validation=val)
-    b = _model(lm=LMOptions(epochs=15, mu=1e-2)).fit(system["train"][:2], validation=val)
-    c = _model(lm=LMOptions(epochs=15), mu=1e-2).fit(system["train"][:2], validation=val)  # keyword merged in
-    with pytest.warns(DeprecationWarning, match="val_records"):
-        d = _model(epochs=15, mu=1e-2).fit(system["train"][:2], val_records=val)
-    for m in (b, c, d):
-        assert all(np.array_equal(p, q) for (p, _), (q, _) in zip(a.weights_, m.weights_, strict=True))
-    assert b.lm_options_ == a.lm_options_ == LMOptions(epochs=15, mu=1e-2)
-    with pytest.raises(RuntimeError, match="both as keyword"):
-        _model(lm=LMOptions(mu=0.1), mu=1e-2).fit(system["train"][:1])
+    b = _model(lm=LMOptions(epochs=15, mu=1e-2, max_fail=None)).fit(system["train"][:2], validation=val)
+    assert b.lm_options_ == LMOptions(epochs=15, mu=1e-2, max_fail=None)
+    assert "mu" not in b.get_params() and "epochs" not in b.get_params()
+    with pytest.raises(TypeError, match="mu"):
+        _model(mu=1e-2)
+    with pytest.raises(RuntimeError, match="lm must be an LMOptions"):
+        _model(lm={"epochs": 15}).fit(system["train"][:1])
+    assert _model().fit(system["train"][:1], validation=val).lm_options_ == LMOptions()
     b.save(tmp_path / "m")
     loaded = NARXRegressor.load(tmp_path / "m")
     assert loaded.lm == b.lm and loaded.lm_options_ == b.lm_options_
     np.testing.assert_array_equal(loaded.predict(system["test"]), b.predict(system["test"]))
+    # the layout of a config written before: the options as flat parameters (all of them), no "lm"
+    cfg = json.loads((tmp_path / "m" / "config.json").read_text())
+    cfg["params"].update(cfg["params"].pop("lm"))
+    for k in ("patience", "tol"):  # options added after the flat keywords
+        del cfg["params"][k]
+    (tmp_path / "m" / "config.json").write_text(json.dumps(cfg))
+    old = NARXRegressor.load(tmp_path / "m")
+    assert old.lm_options_ == b.lm_options_ and "mu" not in old.get_params()
+    np.testing.assert_array_equal(old.predict(system["test"]), b.predict(system["test"]))
 
 
 def test_score_is_mean_r2_over_records(system, fitted):
@@ -251,9 +261,9 @@ def test_score_is_mean_r2_over_records(system, fitted):
 
 
 def test_same_seed_same_weights_and_clone(system):
-    a = _model(epochs=20).fit(system["train"])
-    b = _model(epochs=20).fit(system["train"])
-    c = _model(epochs=20, seed=1).fit(system["train"])
+    a = _model(lm=LMOptions(epochs=20)).fit(system["train"])
+    b = _model(lm=LMOptions(epochs=20)).fit(system["train"])
+    c = _model(lm=LMOptions(epochs=20), seed=1).fit(system["train"])
     for (Wa, ba), (Wb, bb) in zip(a.weights_, b.weights_, strict=True):
         assert np.array_equal(Wa, Wb) and np.array_equal(ba, bb)
     assert not np.array_equal(a.weights_[0][0], c.weights_[0][0])
@@ -261,11 +271,11 @@ def test_same_seed_same_weights_and_clone(system):
     assert k.get_params() == a.get_params() and not hasattr(k, "weights_")
     k.set_params(hidden=(4,), lag_step=2)
     assert k.hidden == (4,) and k.lag_step == 2
-    mlp = clone(LMMLPRegressor(hidden=(3, 3), l2=0.1, regularization="l2"))
+    mlp = clone(LMMLPRegressor(hidden=(3, 3), lm=LMOptions(l2=0.1, regularization="l2")))
     assert mlp.get_params()["hidden"] == (3, 3)
     X = np.random.default_rng(0).uniform(-1, 1, (50, 2))
-    w1 = LMMLPRegressor(hidden=(4,), seed=7, epochs=10).fit(X, X[:, 0] * X[:, 1]).weights_
-    w2 = LMMLPRegressor(hidden=(4,), seed=7, epochs=10).fit(X, X[:, 0] * X[:, 1]).weights_
+    w1 = LMMLPRegressor(hidden=(4,), seed=7, lm=LMOptions(epochs=10)).fit(X, X[:, 0] * X[:, 1]).weights_
+    w2 = LMMLPRegressor(hidden=(4,), seed=7, lm=LMOptions(epochs=10)).fit(X, X[:, 0] * X[:, 1]).weights_
     assert all(np.array_equal(p, q) for (p, _), (q, _) in zip(w1, w2, strict=True))
 
 
@@ -290,22 +300,22 @@ def test_same_seed_same_weights_and_clone(system):
 )
 def test_bad_specification_raises_value_error(system, kwargs, match):
     with pytest.raises(ValueError, match=match):
-        _model(epochs=1, **kwargs).fit(system["train"])
+        _model(lm=LMOptions(epochs=1), **kwargs).fit(system["train"])
 
 
 def test_bad_records_raise_value_error(system, fitted):
     with pytest.raises(ValueError, match="no column 'u'"):
         fitted.predict({"x": np.zeros(10), "y": np.zeros(10)})
     with pytest.raises(ValueError, match="same length"):
-        _model(epochs=1).fit({"u": np.zeros(10), "y": np.zeros(9)})
+        _model(lm=LMOptions(epochs=1)).fit({"u": np.zeros(10), "y": np.zeros(9)})
     bad = {"u": np.zeros(20), "y": np.zeros(20)}
     bad["u"][7] = np.nan
     with pytest.raises(ValueError, match="sample 7"):
-        _model(epochs=1).fit(bad)
+        _model(lm=LMOptions(epochs=1)).fit(bad)
     with pytest.raises(ValueError, match="longer than the largest lag"):
-        _model(epochs=1).fit({"u": np.zeros(2), "y": np.zeros(2)})
+        _model(lm=LMOptions(epochs=1)).fit({"u": np.zeros(2), "y": np.zeros(2)})
     with pytest.raises(ValueError, match="record"):
-        _model(epochs=1).fit(np.zeros((10, 2)))
+        _model(lm=LMOptions(epochs=1)).fit(np.zeros((10, 2)))
     with pytest.raises(ValueError, match="mode"):
         fitted.predict(system["test"], mode="simulate")
 
@@ -326,4 +336,4 @@ def test_normalization_and_init_helpers():
 def test_mlp_passes_sklearn_estimator_checks():
     from sklearn.utils.estimator_checks import check_estimator
 
-    check_estimator(LMMLPRegressor(hidden=(3,), epochs=20))
+    check_estimator(LMMLPRegressor(hidden=(3,), lm=LMOptions(epochs=20)))

@@ -9,8 +9,7 @@ import pytest
 import torch
 
 from sysid._errors import DataError, FitError
-from sysid.models.narx import NARXRegressor
-from sysid.train import LMOptions, levenberg_marquardt
+from sysid.train import LMOptions, NARXRegressor, levenberg_marquardt
 from sysid.train.simulation import Feedback, SimulationRecord, _SimulationProblem
 
 SIGMA = 0.1
@@ -154,13 +153,13 @@ def test_loss_option_and_bad_input():
     rng = np.random.default_rng(3)
     rec = simulate(300, rng)[0]
     with pytest.raises(DataError, match="needs output feedback"):
-        NARXRegressor(inputs=["u"], output="y", lags={"u": [1]}, loss="simulation", epochs=2).fit(rec)
+        NARXRegressor(inputs=["u"], output="y", lags={"u": [1]}, loss="simulation", lm=LMOptions(epochs=2)).fit(rec)
     with pytest.raises(DataError, match="loss must be"):
         NARXRegressor(inputs=["u"], output="y", lags={"u": [1], "y": [1]}, loss="ols").fit(rec)
     with pytest.raises(FitError, match="patience"):
         LMOptions(patience=0)
-    m = NARXRegressor(inputs=["u"], output="y", lags={"u": [1], "y": [1, 2]}, hidden=(3,), epochs=5, loss="free-run",
-                      window=50, simulation_lm=LMOptions(epochs=3)).fit(rec)
+    m = NARXRegressor(inputs=["u"], output="y", lags={"u": [1], "y": [1, 2]}, hidden=(3,), lm=LMOptions(epochs=5),
+                      loss="free-run", window=50, simulation_lm=LMOptions(epochs=3)).fit(rec)
     assert m.result_.epochs <= 3 and math.isfinite(m.result_.best_val_loss)
 
 

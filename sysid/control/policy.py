@@ -499,7 +499,7 @@ def policy_from_dict(d: Mapping[str, Any], *, name: str | None = None) -> MLPPol
         dt           float, optional     sample interval of the training data [s]
         lag_step     int                 default 1
 
-    2. ``sysid.models.narx.NARXRegressor.numpy_weights()``: the same keys with ``regressors``
+    2. ``sysid.train.NARXRegressor.numpy_weights()``: the same keys with ``regressors``
        (``[{"signal": str, "transform": str|None, "shift": int, ...}, ...]``) instead of ``features``.
 
     Raises
@@ -547,7 +547,7 @@ def policy_from_narx(narx_model: Any, *, name: str | None = None, clip: tuple[fl
     Parameters
     ----------
     narx_model : object or dict
-        A fitted ``sysid.models.narx.NARXRegressor`` (its ``numpy_weights()`` is used), or a dict in one of
+        A fitted ``sysid.train.NARXRegressor`` (its ``numpy_weights()`` is used), or a dict in one of
         the layouts of :func:`policy_from_dict`.
     name : str, optional
         Label for reports.
@@ -567,7 +567,7 @@ def policy_from_narx(narx_model: Any, *, name: str | None = None, clip: tuple[fl
         if not callable(getter):
             raise DataError(
                 f"cannot convert {type(narx_model).__name__} to a policy: it has no numpy_weights(); pass a "
-                f"sysid.models.narx.NARXRegressor or the dict described in sysid.control.policy.policy_from_dict"
+                f"sysid.train.NARXRegressor or the dict described in sysid.control.policy.policy_from_dict"
             )
         d = getter()
         if not isinstance(d, Mapping):

@@ -1,7 +1,7 @@
 """Run exported steps (onnxruntime, the compiled C harness) and the Python step they must reproduce.
 
 The Python references are the code the rest of sysid runs: a network's one-step prediction
-(:meth:`sysid.models.narx.NARXRegressor.predict`, what ``python -m sysid.predict`` writes) and, for the NN-MRC
+(:meth:`sysid.train.NARXRegressor.predict`, what ``python -m sysid.predict`` writes) and, for the NN-MRC
 controller, the closed loop itself: :meth:`sysid.control.ClosedLoop.simulate` records the damper motion and
 force it fed the controller at every sample and the command it got back, and the exported controller is run
 on that recorded motion and force.

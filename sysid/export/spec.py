@@ -143,7 +143,7 @@ class Net:
 
 @dataclass(frozen=True)
 class NetworkStep:
-    """One NARX network as a step (:class:`sysid.models.narx.NARXRegressor` semantics).
+    """One NARX network as a step (:class:`sysid.train.NARXRegressor` semantics).
 
     Input ``k`` is written to buffer row ``k``; with output feedback the last row holds the network's own
     past outputs (free run), which the caller may overwrite with measured outputs (one-step prediction).
@@ -256,7 +256,7 @@ def _clip(lo: float, hi: float) -> tuple[float, float] | None:
 
 
 def network_step(model: Any, *, name: str) -> NetworkStep:
-    """The step of a fitted :class:`sysid.models.narx.NARXRegressor`.
+    """The step of a fitted :class:`sysid.train.NARXRegressor`.
 
     Parameters
     ----------

@@ -215,7 +215,7 @@ class _Search:
 def run_narx(a: argparse.Namespace) -> int:
     """Train a NARX network and write its card (:func:`train_narx`)."""
     from sysid._cli import parse_lags, parse_mapping
-    from sysid.models.narx import _loss_mode
+    from sysid.train.narx import _loss_mode
     from sysid.train.simulation import SIMULATION_LM
 
     _check_epochs(a)

@@ -1,14 +1,15 @@
-"""Models: Bouc-Wen damper simulators, the F+NS reference law, LM-trained MLP and NARX regressors."""
+"""Models: Bouc-Wen damper simulators, the F+NS reference law, the MLP network and the NARX regressors.
+
+The estimators that train the networks (``LMMLPRegressor``, ``NARXRegressor``) are in :mod:`sysid.train`.
+"""
 
 from sysid.models.bouc_wen import ClassicBoucWen, DamperResponse, SpencerBoucWen, simulate_batch
-from sysid.models.mlp import LMMLPRegressor, NumpyMLP
-from sysid.models.narx import NARXRegressor, lagged_matrix
+from sysid.models.mlp import NumpyMLP
+from sysid.models.narx import lagged_matrix
 
 __all__ = [
     "ClassicBoucWen",
     "DamperResponse",
-    "LMMLPRegressor",
-    "NARXRegressor",
     "NumpyMLP",
     "SpencerBoucWen",
     "lagged_matrix",

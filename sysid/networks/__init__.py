@@ -1,4 +1,4 @@
-"""The paper's two networks, built on :class:`sysid.models.narx.NARXRegressor`.
+"""The paper's two networks, built on :class:`sysid.train.NARXRegressor`.
 
 * :mod:`sysid.networks.inverse` -- the inverse damper model (paper eq. 6): commanded current from
   ``|xdot(k..k-3)|`` and ``|f(k..k-3)|``.

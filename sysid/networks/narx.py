@@ -148,8 +148,8 @@ def train_narx(out: str | Path, train: Sequence[dict], val: Sequence[dict], test
     dict
         The card.
     """
-    from sysid.models.narx import NARXRegressor, _loss_mode
     from sysid.networks.cards import HashedSeries, network_card, network_sections, series_figure
+    from sysid.train.narx import NARXRegressor, _loss_mode
 
     net = dict(net or {})
     grey = grey_box is not None

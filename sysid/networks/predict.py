@@ -24,7 +24,7 @@ def predict_frame(model_dir: str | Path, frame, mode: str | None = None, source:
     """
     from sysid.data.units import factor
     from sysid.formats import card_of
-    from sysid.models.narx import NARXRegressor
+    from sysid.train import NARXRegressor
 
     card = card_of(model_dir)
     model = NARXRegressor.load(Path(model_dir) / str(card.get("model_path") or "."))

@@ -22,8 +22,8 @@ import numpy as np
 
 from sysid._io import atomic_dir
 from sysid.metrics import regression_metrics
-from sysid.models.narx import NARXRegressor
 from sysid.models.reference import harmonic_motion, modulated_motion
+from sysid.train.narx import NARXRegressor
 
 __all__ = ["evaluate_reference", "fit_reference", "make_reference_model", "random_harmonic",
            "reference_frequency_response", "train_reference", "training_motion", "verification_motion"]
@@ -116,7 +116,7 @@ def fit_reference(f1: float, *, amplitudes=(1e-3, 2.5e-3, 4e-3, 6e-3, 8e-3, 10e-
     lags, lag_step, hidden, seed
         Regressors ``0..lags`` of ``x`` and ``v`` spaced by ``lag_step`` samples; hidden-layer widths.
     **lm
-        Trainer options of :class:`~sysid.models.narx.NARXRegressor`.
+        Trainer options of :class:`~sysid.train.NARXRegressor`.
 
     Returns
     -------

@@ -71,10 +71,9 @@ def narx_setup(train: Sequence[dict], val: Sequence[dict], test: Sequence[dict] 
         ``fit(params, *, callback, epochs, seed)``, ``score(model)`` (free-run NRMSE, mean over the
         validation records, lower is better), and ``write_best(params, info, out, *, seed, lm)``.
     """
-    from sysid.models.narx import NARXRegressor
     from sysid.networks.narx import _metrics, _predict, _strip, train_narx
     from sysid.search.setups import SearchSetup
-    from sysid.train import LMOptions
+    from sysid.train import LMOptions, NARXRegressor
     from sysid.train.simulation import SIMULATION_LM
 
     if not train or not val:

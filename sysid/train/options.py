@@ -1,7 +1,7 @@
 """The Levenberg-Marquardt options, spelled once: :class:`LMOptions`.
 
 The trainer (:func:`sysid.train.train_lm`, :func:`sysid.train.levenberg_marquardt`), the estimators
-(:class:`sysid.models.mlp.LMMLPRegressor`, :class:`sysid.models.narx.NARXRegressor`), the command-line
+(:class:`sysid.train.LMMLPRegressor`, :class:`sysid.train.NARXRegressor`), the command-line
 tools and the hyperparameter search all build one :class:`LMOptions`; cards store its :meth:`LMOptions.to_dict`.
 Defaults are MATLAB ``trainlm``'s.
 """

@@ -71,7 +71,7 @@ __all__ = ["SIMULATION_LM", "Feedback", "SimulationRecord", "train_lm_simulation
 
 _TF = {None: 0, "abs": 1, "sgn": 2}
 
-#: Default options of the output-error stage of :class:`sysid.models.narx.NARXRegressor`
+#: Default options of the output-error stage of :class:`sysid.train.NARXRegressor`
 #: (``loss="simulation"``). Damping factors 3 and 1/3 instead of trainlm's 10 and 0.1: on the Bouc-Wen oscillator
 #: the accepted damping settles near 2 (trainlm's factors alternate between a rejected 1 and an accepted 10),
 #: and the finer factors reach a 6% lower free-run error in 40 epochs, 25% faster (``benchmarks/README.md``).
