@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from sysid.models.narx import NARXRegressor
 from sysid.report import md_table, save_figure
+from sysid.train.narx import NARXRegressor
 
-__all__ = ["HashedSeries", "closed_loop_md", "inverse_figures", "network_card", "network_sections",
+__all__ = ["HashedSeries", "closed_loop_md", "network_card", "network_sections",
            "operating_range", "reference_closed_loop_md", "reference_figures", "search_section", "series_figure",
            "tracking_md", "verdict_md"]
 
@@ -221,36 +221,6 @@ def verdict_md(verdict: dict[str, Any]) -> str:
     lines = [f"**{verdict['status']}**: " + "; ".join(verdict["reasons"]) + "."]
     lines += [f"- Warning: {w}." for w in verdict["warnings"]]
     return "\n".join(lines)
-
-def inverse_figures(out: Path, model, recs, damper) -> list[str]:
-    """Current (and force with the predicted current) on the first record; returns the file names."""
-    import matplotlib.pyplot as plt
-
-    from sysid.networks.inverse import inverse_records
-
-    if not recs:
-        return []
-    r = recs[0]
-    p = model.predict(inverse_records([r]), mode="one-step")[0]
-    fig, axes = plt.subplots(2 if damper is not None else 1, 1, figsize=(9, 5.5 if damper is not None else 3),
-                             squeeze=False)
-    n = min(r.n, int(5 / r.dt))
-    t = r.t[:n]
-    axes[0, 0].plot(t, r.i[:n], label="commanded (measured)", lw=1)
-    axes[0, 0].plot(t, p[:n], label="inverse model", lw=1)
-    axes[0, 0].set_ylabel("current [A]")
-    axes[0, 0].legend(loc="upper right")
-    axes[0, 0].set_title(f"{r.name}: current")
-    if damper is not None:
-        f_tr = damper.force(r.dt, r.x, r.v, np.where(np.isfinite(p), p, 0.0))
-        axes[1, 0].plot(t, r.f[:n], label="measured force", lw=1)
-        axes[1, 0].plot(t, f_tr[:n], label="force with predicted current", lw=1)
-        axes[1, 0].set_ylabel("force [N]")
-        axes[1, 0].set_xlabel("time [s]")
-        axes[1, 0].legend(loc="upper right")
-    return [save_figure(fig, out / "inverse_validation.png")]
-
-
 
 def reference_figures(out: Path, model, ver) -> list[str]:
     """Force loops on off-grid harmonics and a modulated record; returns the file names."""

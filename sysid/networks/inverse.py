@@ -19,11 +19,11 @@ from sysid._errors import DataError
 from sysid._io import atomic_dir
 from sysid.data import DamperRecord
 from sysid.metrics import regression_metrics
-from sysid.models.narx import NARXRegressor
+from sysid.train.narx import NARXRegressor
 
-__all__ = ["INPUTS", "evaluate_inverse", "fit_inverse", "inverse_records", "inverse_training_records",
-           "inverse_verdict", "make_inverse_model", "sample_rate", "synthetic_records", "train_inverse",
-           "validation_loop"]
+__all__ = ["INPUTS", "evaluate_inverse", "fit_inverse", "inverse_figures", "inverse_records",
+           "inverse_training_records", "inverse_verdict", "make_inverse_model", "sample_rate", "synthetic_records",
+           "train_inverse", "validation_loop"]
 
 INPUTS = ("v", "f")
 
@@ -275,6 +275,35 @@ def validation_loop(records: Sequence[DamperRecord], *, frame: Any | None, plant
     return loop, fs
 
 
+def inverse_figures(out: Path, model, recs, damper) -> list[str]:
+    """Current (and force with the predicted current) on the first record; returns the file names."""
+    import matplotlib.pyplot as plt
+
+    from sysid.report import save_figure
+
+    if not recs:
+        return []
+    r = recs[0]
+    p = model.predict(inverse_records([r]), mode="one-step")[0]
+    fig, axes = plt.subplots(2 if damper is not None else 1, 1, figsize=(9, 5.5 if damper is not None else 3),
+                             squeeze=False)
+    n = min(r.n, int(5 / r.dt))
+    t = r.t[:n]
+    axes[0, 0].plot(t, r.i[:n], label="commanded (measured)", lw=1)
+    axes[0, 0].plot(t, p[:n], label="inverse model", lw=1)
+    axes[0, 0].set_ylabel("current [A]")
+    axes[0, 0].legend(loc="upper right")
+    axes[0, 0].set_title(f"{r.name}: current")
+    if damper is not None:
+        f_tr = damper.force(r.dt, r.x, r.v, np.where(np.isfinite(p), p, 0.0))
+        axes[1, 0].plot(t, r.f[:n], label="measured force", lw=1)
+        axes[1, 0].plot(t, f_tr[:n], label="force with predicted current", lw=1)
+        axes[1, 0].set_ylabel("force [N]")
+        axes[1, 0].set_xlabel("time [s]")
+        axes[1, 0].legend(loc="upper right")
+    return [save_figure(fig, out / "inverse_validation.png")]
+
+
 def fit_inverse(train: Sequence[DamperRecord], val: Sequence[DamperRecord] = (), *, lags: int = 3,
                 lag_step: int = 1, hidden: Sequence[int] = (10,), i_max: float | None = None, seed: int = 0,
                 early_stop_fraction: float = 0.15, **lm: Any):
@@ -292,7 +321,7 @@ def fit_inverse(train: Sequence[DamperRecord], val: Sequence[DamperRecord] = (),
     i_max : float, optional
         Output clip [A]; default the largest training command.
     **lm
-        Trainer options of :class:`~sysid.models.narx.NARXRegressor` (``epochs``, ``mu``, ``sample_stride``...).
+        Trainer options of :class:`~sysid.train.NARXRegressor` (``epochs``, ``mu``, ``sample_stride``...).
 
     Returns
     -------
@@ -365,7 +394,6 @@ def train_inverse(out: str | Path, train: Sequence[DamperRecord], val: Sequence[
     """
     from sysid.networks.cards import (
         closed_loop_md,
-        inverse_figures,
         network_card,
         network_sections,
         operating_range,

@@ -2,18 +2,15 @@
 
 :class:`_Gram` accumulates ``J^T J``, ``J^T r`` and ``r^T r`` over chunks of Jacobian rows with one
 symmetric rank-k update per chunk (BLAS ``syrk`` on CPU), so memory stays ``O(P^2 + chunk * P)``;
-:func:`normal_equations` is the public entry point for a :class:`torch.nn.Module`.
+the public entry point for a :class:`torch.nn.Module` is :func:`sysid.train.problems.normal_equations`.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import torch
-from torch import nn
 
-__all__ = ["normal_equations"]
+__all__: list[str] = []
 
 try:  # BLAS syrk halves the flops of J^T J on CPU
     from scipy.linalg import blas as _blas
@@ -98,43 +95,3 @@ def _trace_inv_spd(A: torch.Tensor) -> float:
     eye = torch.eye(A.shape[0], dtype=A.dtype, device=A.device)
     Linv = torch.linalg.solve_triangular(L, eye, upper=False)
     return float((Linv * Linv).sum())
-
-
-
-def normal_equations(
-    model: nn.Module,
-    X: Any,
-    y: Any,
-    *,
-    chunk_size: int | None = None,
-    jacobian: str = "auto",
-) -> tuple[torch.Tensor, torch.Tensor, float]:
-    """``J^T J``, ``J^T r`` and the sum of squared residuals of ``r = model(X) - y``.
-
-    Parameters
-    ----------
-    model : torch.nn.Module
-        The model; its parameter dtype/device are used.
-    X, y : array-like or torch.Tensor
-        Inputs (samples along dim 0) and targets.
-    chunk_size : int, optional
-        Samples per Jacobian chunk (default: ``2**20 / (P + 1)``, i.e. 8 MiB of float64).
-    jacobian : {"auto", "mlp", "vmap", "jacfwd"}
-        Jacobian method (see :mod:`sysid.train.lm`).
-
-    Returns
-    -------
-    JtJ : torch.Tensor, shape (P, P)
-    Jtr : torch.Tensor, shape (P,)
-    sse : float
-    """
-    from sysid.train._runtime import _as_tensor, _threads
-    from sysid.train.problems import _ModuleProblem  # the problems build on this module's _Gram
-
-    p0 = next(model.parameters())
-    Xt = _as_tensor(X, "X", p0.device, p0.dtype)
-    yt = _as_tensor(y, "y", p0.device, p0.dtype)
-    prob = _ModuleProblem(model, Xt, yt, None, None, chunk_size, jacobian)
-    with _threads("auto" if p0.device.type == "cpu" else None, prob.n_residuals, prob.n_params):
-        G, g, s = prob.normal_equations(prob.flat())
-    return G, g, float(s)

@@ -52,9 +52,10 @@ accumulated over row chunks of ``chunk_size`` samples, so memory stays ``O(P^2 +
 Layout of the package
 ---------------------
 :mod:`sysid.train.options` (:class:`LMOptions`), :mod:`sysid.train.result` (:class:`LMState`,
-:class:`LMResult`), :mod:`sysid.train.linalg` (normal equations, damped solves),
-:mod:`sysid.train.problems` (what the loop needs from a model), this module (the loop and the two entry
-points).
+:class:`LMResult`), :mod:`sysid.train.linalg` (the Gram accumulator, damped solves),
+:mod:`sysid.train.problems` (what the loop needs from a model, and :func:`normal_equations` of a module),
+:mod:`sysid.train.mlp` and :mod:`sysid.train.narx` (the scikit-learn estimators), this module (the loop and
+the two entry points).
 """
 
 from __future__ import annotations
@@ -69,9 +70,9 @@ from torch import nn
 
 from sysid._errors import DataError, FitError
 from sysid.train._runtime import SMALL_PROBLEM_FLOPS, _as_tensor, _resolve, _threads
-from sysid.train.linalg import _solve_spd, _trace_inv_spd, normal_equations
+from sysid.train.linalg import _solve_spd, _trace_inv_spd
 from sysid.train.options import LMOptions, Regularization
-from sysid.train.problems import _FunctionProblem, _ModuleProblem, _Problem
+from sysid.train.problems import _FunctionProblem, _ModuleProblem, _Problem, normal_equations
 from sysid.train.result import STOP_REASONS as _STOP_REASONS
 from sysid.train.result import LMResult, LMState
 from sysid.train.split import block_split

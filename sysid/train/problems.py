@@ -10,11 +10,14 @@ sum of squared residuals, the gradient ``J^T r`` alone and the validation sum of
   (or ``jacfwd``) over samples.
 * :class:`_FunctionProblem`: an arbitrary residual function of a parameter tensor (``torch.func``
   Jacobians or a user ``jac_fn``).
+
+:func:`normal_equations` gives the normal equations of a module's problem at its current parameters.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import torch
 from torch import nn
@@ -23,10 +26,10 @@ from sysid._errors import DataError, FitError
 from sysid.models.activations import MODULES as _ACTS
 from sysid.models.activations import act_torch_ as _act_fwd
 from sysid.models.activations import deriv_from_output as _act_deriv
-from sysid.train._runtime import _quiet_forward_ad
+from sysid.train._runtime import _as_tensor, _quiet_forward_ad, _threads
 from sysid.train.linalg import _Gram
 
-__all__: list[str] = []
+__all__ = ["normal_equations"]
 
 
 class _Problem:
@@ -404,3 +407,38 @@ class _FunctionProblem(_Problem):
             r = self.vfn(p, *self.vdata).reshape(-1)
         return torch.dot(r, r), r.numel()
 
+
+def normal_equations(
+    model: nn.Module,
+    X: Any,
+    y: Any,
+    *,
+    chunk_size: int | None = None,
+    jacobian: str = "auto",
+) -> tuple[torch.Tensor, torch.Tensor, float]:
+    """``J^T J``, ``J^T r`` and the sum of squared residuals of ``r = model(X) - y``.
+
+    Parameters
+    ----------
+    model : torch.nn.Module
+        The model; its parameter dtype/device are used.
+    X, y : array-like or torch.Tensor
+        Inputs (samples along dim 0) and targets.
+    chunk_size : int, optional
+        Samples per Jacobian chunk (default: ``2**20 / (P + 1)``, i.e. 8 MiB of float64).
+    jacobian : {"auto", "mlp", "vmap", "jacfwd"}
+        Jacobian method (see :mod:`sysid.train.lm`).
+
+    Returns
+    -------
+    JtJ : torch.Tensor, shape (P, P)
+    Jtr : torch.Tensor, shape (P,)
+    sse : float
+    """
+    p0 = next(model.parameters())
+    Xt = _as_tensor(X, "X", p0.device, p0.dtype)
+    yt = _as_tensor(y, "y", p0.device, p0.dtype)
+    prob = _ModuleProblem(model, Xt, yt, None, None, chunk_size, jacobian)
+    with _threads("auto" if p0.device.type == "cpu" else None, prob.n_residuals, prob.n_params):
+        G, g, s = prob.normal_equations(prob.flat())
+    return G, g, float(s)
