@@ -190,9 +190,12 @@ def test_bundled_datasets_load_and_match_manifest(name):
 
 def test_rotary_generator_reproduces_bit_for_bit():
     from sysid.datasets.build import rotary_records
+    from sysid.models.bouc_wen import ClassicBoucWen
 
     man = manifest("rotary_mr")
-    pairs = rotary_records(man["seed"])
+    model = ClassicBoucWen.table1()
+    assert man["model"] == type(model).__name__ and man["true_parameters"] == model.to_dict()
+    pairs = rotary_records(man["seed"], model)
     assert [r.sha256() for r, _ in pairs] == [e["array_sha256"] for e in man["records"]]
 
 

@@ -43,6 +43,9 @@ LAYERS: dict[str, float] = {
 }
 #: the package's own ``__init__`` (version, error classes): it imports only layer 0
 TOP = "sysid"
+#: a ``__main__`` module is a command-line entry point, in the commands' layer whatever its package
+#: (``python -m sysid.datasets build`` gives the dataset builder its damper model)
+COMMANDS = 6
 
 
 def module_name(path: Path, root: Path = ROOT) -> str:
@@ -134,19 +137,26 @@ def test_the_table_matches_architecture_md():
         assert doc["sysid.control"] < doc["sysid.design"] < doc["sysid.search"], doc
 
 
+def level(module: str) -> float | None:
+    """The layer of a module: its package's row of :data:`LAYERS`, :data:`COMMANDS` for a ``__main__``, 0 for
+    ``sysid`` itself, None for a name of no layer."""
+    if module.endswith(".__main__"):
+        return COMMANDS
+    if module == TOP:
+        return 0
+    key = layer_of(module)
+    return None if key is None else LAYERS[key]
+
+
 @pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_imports_only_from_layers_below(path):
     me = module_name(path)
-    mine = layer_of(me)
-    if mine is None:  # sysid/__init__.py
-        bad = [(line, name) for line, name, _, tc in imports(path) if not tc and LAYERS[layer_of(name) or TOP] > 0]
-    else:
-        bad = [(line, name) for line, name, _, tc in imports(path)
-               if not tc and layer_of(name) is not None and LAYERS[layer_of(name)] > LAYERS[mine]]
+    mine = level(me)
+    bad = [(line, name, level(name)) for line, name, _, tc in imports(path)
+           if not tc and (level(name) or 0) > mine]
     assert not bad, "\n".join(
-        f"{path.relative_to(ROOT)}:{line}: {me} (layer {LAYERS.get(mine or '', 0):g}) imports {name} "
-        f"(layer {LAYERS[layer_of(name)]:g}); a package imports only from its own layer or below (ARCHITECTURE.md)"
-        for line, name in bad)
+        f"{path.relative_to(ROOT)}:{line}: {me} (layer {mine:g}) imports {name} (layer {lv:g}); a package "
+        "imports only from its own layer or below (ARCHITECTURE.md)" for line, name, lv in bad)
 
 
 def _resolve(name: str, modules: set[str]) -> str | None:

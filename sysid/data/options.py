@@ -27,7 +27,7 @@ from sysid._errors import DataError
 from sysid.data.clip import parse_clip
 from sysid.data.command import command_kind
 from sysid.data.io import ON_SATURATION, load_records
-from sysid.data.record import DamperRecord, derive_velocity
+from sysid.data.record import DamperRecord, derive_velocity, velocity_check
 
 __all__ = ["DATASETS", "VELOCITY", "add_data_options", "parse_number", "parse_sample_rate", "records_from_args"]
 
@@ -110,8 +110,6 @@ def _mapping(text: str | None, option: str) -> dict[str, str]:
 
 def _rederive(records: Sequence[DamperRecord], method: str) -> list[DamperRecord]:
     """Records with the velocity re-derived from displacement (``method``: central or savgol)."""
-    from sysid.identification.card import velocity_check
-
     return [replace(r, v=derive_velocity(r.t, r.x, method),
                     meta=dict(r.meta, velocity=f"re-derived from displacement ({method}, --velocity {method})",
                               file_velocity=f"{r.meta.get('velocity', '?')}, which {velocity_check(r)}"))

@@ -268,3 +268,32 @@ def derive_velocity(t: np.ndarray, x: np.ndarray, method: str = "central") -> np
         w = min(21, t.size - (1 - t.size % 2))
         return savgol_filter(x, window_length=w, polyorder=min(3, w - 1), deriv=1, delta=dt)
     raise ValueError(f"unknown velocity method '{method}'; use 'central' or 'savgol'")
+
+
+def velocity_check(r: DamperRecord) -> str:
+    """What the record's velocity equals: a backward, central or forward difference of x, or neither.
+
+    Parameters
+    ----------
+    r : DamperRecord
+        The record; its ``v`` [m/s] is compared with the differences of ``x`` [m] over ``dt`` [s], away from
+        the two samples at each end.
+
+    Returns
+    -------
+    str
+        ``"equals the central difference of x"`` (or backward / forward) where one matches to a relative 1e-6,
+        else ``"an independent channel (N% from the central difference of x)"``.
+    """
+    x, v, dt = r.x, r.v, r.dt
+    n = float(np.linalg.norm(v[2:-2])) or 1.0
+    cands = {
+        "backward difference of x (lags dt/2)": np.r_[np.nan, np.diff(x) / dt],
+        "central difference of x": np.gradient(x, dt, edge_order=2),
+        "forward difference of x (leads dt/2)": np.r_[np.diff(x) / dt, np.nan],
+    }
+    errs = {k: float(np.linalg.norm((v - c)[2:-2]) / n) for k, c in cands.items()}
+    best = min(errs, key=errs.get)
+    if errs[best] < 1e-6:
+        return f"equals the {best}"
+    return f"an independent channel ({100 * errs['central difference of x']:.2g}% from the central difference of x)"

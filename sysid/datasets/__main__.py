@@ -1,4 +1,8 @@
-"""``python -m sysid.datasets build|verify|list NAME``: build or check the bundled datasets."""
+"""``python -m sysid.datasets build|verify|list NAME``: build or check the bundled datasets.
+
+A command (layer 6 of ARCHITECTURE.md, above the package it drives): it gives the builder the damper model the
+synthetic campaign is generated from, the paper's Table 1 model.
+"""
 
 from __future__ import annotations
 
@@ -28,11 +32,12 @@ def _run(a: argparse.Namespace, names) -> int:
 
     from sysid.datasets import repo_root
     from sysid.datasets.build import build, verify
+    from sysid.models.bouc_wen import ClassicBoucWen
 
     for n in names:
         root = (repo_root() / "datasets" / n) if a.root is None else Path(a.root) / n
         if a.action == "build":
-            man = build(n, root, seed=a.seed)
+            man = build(n, root, seed=a.seed, model=ClassicBoucWen.table1())
             print(f"{n}: wrote {len(man['records'])} records to {root}")
         elif a.action == "verify":
             bad = verify(root)

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from sysid.data import DamperRecord
+from sysid.data.record import velocity_check
 from sysid.identification.estimator import BoucWenFitter, LevelFit, evaluate
 from sysid.identification.metrics import FACTORS, aggregate, by_factor
 from sysid.report import fmt, md_table, save_figure
@@ -125,22 +126,6 @@ def _record_table(rows: list[dict[str, Any]], ref: dict[str, list[dict[str, Any]
             line.append(refrows[label].get(r["record"], {}).get("nrmse"))
         out.append(line)
     return md_table(head, out)
-
-
-def velocity_check(r: DamperRecord) -> str:
-    """What the record's velocity equals: a backward, central or forward difference of x, or neither."""
-    x, v, dt = r.x, r.v, r.dt
-    n = float(np.linalg.norm(v[2:-2])) or 1.0
-    cands = {
-        "backward difference of x (lags dt/2)": np.r_[np.nan, np.diff(x) / dt],
-        "central difference of x": np.gradient(x, dt, edge_order=2),
-        "forward difference of x (leads dt/2)": np.r_[np.diff(x) / dt, np.nan],
-    }
-    errs = {k: float(np.linalg.norm((v - c)[2:-2]) / n) for k, c in cands.items()}
-    best = min(errs, key=errs.get)
-    if errs[best] < 1e-6:
-        return f"equals the {best}"
-    return f"an independent channel ({100 * errs['central difference of x']:.2g}% from the central difference of x)"
 
 
 def _representative(records: Sequence[DamperRecord], k: int = 6) -> list[DamperRecord]:
