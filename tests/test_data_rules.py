@@ -27,7 +27,7 @@ from sysid.data import (
     parse_clip,
     save_record,
 )
-from sysid.data.options import add_data_options, records_from_args
+from sysid.data.options import DataOptions, add_data_options, records_from_args
 
 FS = 3004.8  # Hz
 N = 6000  # samples (2 s: four cycles of the 2 Hz stroke)
@@ -380,7 +380,7 @@ def test_records_from_args_end_to_end(tmp_path):
     val = _write(tmp_path / "val.csv", _signals(seed=5, noise=0.005))
     args = _parser().parse_args(["--data", str(d), "--validate", str(val), "--units", "x=cm,i=V",
                                  "--sample-rate", "3004.8", "--clip", "i=0:"])
-    train, validation = records_from_args(args)
+    train, validation = records_from_args(DataOptions.from_args(args))
     assert [r.name for r in train] == ["r0", "r1"] and [r.name for r in validation] == ["val"]
     for r in train + validation:
         assert r.command == "voltage" and r.i.min() == 0.0 and r.meta["clipped"]["i"]["below"] > 0
@@ -391,10 +391,14 @@ def test_records_from_args_end_to_end(tmp_path):
 
 def test_records_from_args_dataset_and_default():
     ap = _parser()
-    train, val = records_from_args(ap.parse_args(["--dataset", "utfsm_mts", "--velocity", "central"]))
+    train, val = records_from_args(DataOptions.from_args(ap.parse_args(["--dataset", "utfsm_mts", "--velocity",
+                                                                         "central"])))
     assert len(train) == 30 and len(val) == 5 and "re-derived" in train[0].meta["velocity"]
-    train2, _ = records_from_args(ap.parse_args([]), default_dataset="utfsm_mts")
+    train2, _ = records_from_args(DataOptions(), default_dataset="utfsm_mts")
     assert [r.name for r in train2] == [r.name for r in train]
+    assert DataOptions.from_args(ap.parse_args([])) == DataOptions()  # the parser's defaults are the dataclass's
+    with pytest.raises(TypeError, match="DataOptions"):
+        records_from_args(ap.parse_args([]), default_dataset="utfsm_mts")
 
 
 OPTION_ERRORS = [
@@ -438,7 +442,7 @@ def test_records_from_args_refuses_with_the_fix(tmp_path, argv, message):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SaturationWarning)
         with pytest.raises(DataError, match=message):
-            records_from_args(_parser().parse_args(argv))
+            records_from_args(DataOptions.from_args(_parser().parse_args(argv)))
 
 
 def test_saturation_rule_threshold_is_documented():

@@ -4,8 +4,8 @@
 
     ap = argparse.ArgumentParser()
     add_data_options(ap)
-    train, validation = records_from_args(ap.parse_args(["--data", "tests/", "--units", "x=cm,i=V",
-                                                         "--sample-rate", "3004.8", "--clip", "i=0:"]))
+    args = ap.parse_args(["--data", "tests/", "--units", "x=cm,i=V", "--sample-rate", "3004.8", "--clip", "i=0:"])
+    train, validation = records_from_args(DataOptions.from_args(args))
 
 Options: ``--dataset NAME`` (a bundled campaign's train / validation splits) or ``--data PATH...`` with
 ``--validate PATH...``; for files ``--columns``, ``--units`` (``i=V`` for a voltage-driven damper),
@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import re
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from sysid._cli import parse_mapping
@@ -29,7 +29,8 @@ from sysid.data.command import command_kind
 from sysid.data.io import ON_SATURATION, load_records
 from sysid.data.record import DamperRecord, derive_velocity, velocity_check
 
-__all__ = ["DATASETS", "VELOCITY", "add_data_options", "parse_number", "parse_sample_rate", "records_from_args"]
+__all__ = ["DATASETS", "VELOCITY", "DataOptions", "add_data_options", "parse_number", "parse_sample_rate",
+           "records_from_args"]
 
 #: the bundled datasets (see :mod:`sysid.datasets`)
 DATASETS: tuple[str, ...] = ("rotary_mr", "utfsm_mts")
@@ -38,6 +39,54 @@ VELOCITY = ("auto", "measured", "central", "savgol")
 #: options that only apply to ``--data`` files (attribute, option)
 _FILE_OPTIONS = (("columns", "--columns"), ("units", "--units"), ("sample_rate", "--sample-rate"),
                  ("clip", "--clip"), ("current", "--current"))
+
+
+@dataclass(frozen=True)
+class DataOptions:
+    """The data options of a command, typed: what :func:`add_data_options` registers, as given.
+
+    The text values (``columns``, ``units``, ``sample_rate``, ``clip``, ``current``) are parsed and checked by
+    :func:`records_from_args`, which names the option in its message.
+
+    Attributes
+    ----------
+    data, validate : sequence of str, optional
+        Training and independent validation files or folders (``--data``, ``--validate``).
+    dataset : str, optional
+        A bundled campaign (``--dataset``), instead of files.
+    columns, units : str, optional
+        ``field=column`` and ``column=unit`` lists of the files (``--columns``, ``--units``).
+    sample_rate : str or float, optional
+        ``--sample-rate`` [Hz] (``3004.8``, ``3.0048kHz``).
+    clip : str, optional
+        ``--clip FIELD=LO:HI[,...]`` in the file's units.
+    current : str or float, optional
+        ``--current``: constant command [A, or V] for files without one.
+    velocity : {"auto", "measured", "central", "savgol"}
+        ``--velocity``.
+    on_saturation : {"exclude", "error", "ignore"}
+        ``--on-saturation``.
+    """
+
+    data: Sequence[str] | None = None
+    validate: Sequence[str] | None = None
+    dataset: str | None = None
+    columns: str | None = None
+    units: str | None = None
+    sample_rate: str | float | None = None
+    clip: str | None = None
+    current: str | float | None = None
+    velocity: str = "auto"
+    on_saturation: str = "exclude"
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> DataOptions:
+        """The options of parsed arguments; one the parser did not register (or left empty) takes its default."""
+        return cls(**{f.name: getattr(args, f.name, None) or f.default for f in fields(cls)})
+
+    def replace(self, **changes: Any) -> DataOptions:
+        """A copy with some options changed (e.g. ``data=paths, validate=None, dataset=None``)."""
+        return replace(self, **changes)
 
 
 def add_data_options(parser: argparse.ArgumentParser, *, datasets: Sequence[str] | None = DATASETS,
@@ -126,14 +175,14 @@ def _dataset_saturation(records: list[DamperRecord], policy: str, dataset: str) 
     return records
 
 
-def records_from_args(args: argparse.Namespace, *, default_dataset: str | None = None
+def records_from_args(options: DataOptions, *, default_dataset: str | None = None
                       ) -> tuple[list[DamperRecord], list[DamperRecord]]:
     """Training and validation records from the options of :func:`add_data_options`.
 
     Parameters
     ----------
-    args : argparse.Namespace
-        Parsed arguments.
+    options : DataOptions
+        The data options (``DataOptions.from_args(parser.parse_args())``).
     default_dataset : str, optional
         Dataset to use when neither ``--dataset`` nor ``--data`` is given (default: that is an error).
 
@@ -148,10 +197,11 @@ def records_from_args(args: argparse.Namespace, *, default_dataset: str | None =
         malformed option value; a bad file (from :func:`sysid.data.load_record`); a record in both sets; a
         set that mixes current and voltage commands.
     """
-    dataset = getattr(args, "dataset", None)
-    data, validate = getattr(args, "data", None), getattr(args, "validate", None)
-    velocity = getattr(args, "velocity", "auto") or "auto"
-    on_sat = getattr(args, "on_saturation", "exclude") or "exclude"
+    if not isinstance(options, DataOptions):
+        raise TypeError(f"records_from_args takes DataOptions (DataOptions.from_args(args)), not "
+                        f"{type(options).__name__}")
+    dataset, data, validate = options.dataset, options.data, options.validate
+    velocity, on_sat = options.velocity, options.on_saturation
     if dataset and (data or validate):
         raise DataError("give either --dataset or --data/--validate, not both")
     if not dataset and not data:
@@ -162,11 +212,11 @@ def records_from_args(args: argparse.Namespace, *, default_dataset: str | None =
                             "SI, or mapped with --columns/--units) or --dataset rotary_mr|utfsm_mts")
         dataset = default_dataset
     opts: dict[str, Any] = {
-        "columns": _mapping(getattr(args, "columns", None), "--columns"),
-        "units": _mapping(getattr(args, "units", None), "--units"),
-        "sample_rate": parse_sample_rate(getattr(args, "sample_rate", None)),
-        "clip": parse_clip(getattr(args, "clip", None)),
-        "current": parse_number(getattr(args, "current", None), "--current"),
+        "columns": _mapping(options.columns, "--columns"),
+        "units": _mapping(options.units, "--units"),
+        "sample_rate": parse_sample_rate(options.sample_rate),
+        "clip": parse_clip(options.clip),
+        "current": parse_number(options.current, "--current"),
     }
     if dataset:
         given = [opt for attr, opt in _FILE_OPTIONS if opts[attr] not in (None, {})]

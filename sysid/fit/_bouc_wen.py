@@ -20,7 +20,7 @@ import warnings
 from pathlib import Path
 
 from sysid._errors import DataError
-from sysid.data.options import DATASETS, add_data_options, records_from_args
+from sysid.data.options import DATASETS, DataOptions, add_data_options, records_from_args
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -59,7 +59,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _load(args):
-    return records_from_args(args)
+    return records_from_args(DataOptions.from_args(args))
 
 
 def _excluded(train, patterns: str | None) -> tuple[list, dict[str, str]]:

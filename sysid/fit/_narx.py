@@ -21,6 +21,7 @@ import numpy as np
 
 from sysid._cli import add_stride_option
 from sysid._errors import DataError
+from sysid.data.options import DataOptions
 from sysid.fit._networks import _check_epochs, _common, _lm_kwargs, _print_metrics
 from sysid.networks.narx import NARX_PLATEAU, train_narx
 
@@ -80,8 +81,8 @@ def _names(a: argparse.Namespace) -> tuple[list[str], str]:
     return inputs, str(a.output).strip()
 
 
-def _is_damper(a: argparse.Namespace, inputs: Sequence[str], output: str) -> bool:
-    if getattr(a, "dataset", None):
+def _is_damper(data: DataOptions, inputs: Sequence[str], output: str) -> bool:
+    if data.dataset:
         return True
     names = set(inputs) | {output}
     return names <= {*DAMPER_FIELDS, "f_bw"} and output in DAMPER_FIELDS
@@ -166,30 +167,36 @@ def _damper_series(records: Sequence[Any], grey: Any | None) -> list[dict[str, A
     return out
 
 
-def load_data(a: argparse.Namespace, inputs: Sequence[str], output: str, grey: Any | None
-              ) -> tuple[list[dict], list[dict], str, str | None]:
-    """Training and validation series of the command, the data source's name and a resampling note."""
-    if _is_damper(a, inputs, output):
-        from sysid.data.options import records_from_args
+def load_data(a: argparse.Namespace, inputs: Sequence[str], output: str, grey: Any | None, *,
+              data: DataOptions | None = None) -> tuple[list[dict], list[dict], str, str | None]:
+    """Training and validation series of the command, the data source's name and a resampling note.
 
-        train, val = records_from_args(a)
+    ``data`` are the data options to read (default: the command's own, ``DataOptions.from_args(a)``); the
+    other options (``--resample``, ``--grey-box``, ``--compare``) come from ``a``.
+    """
+    from sysid.data.options import records_from_args
+
+    data = DataOptions.from_args(a) if data is None else data
+    if _is_damper(data, inputs, output):
+        train, val = records_from_args(data)
         train, val, note = common_rate(train, val, getattr(a, "resample", None))
-        return _damper_series(train, grey), _damper_series(val, grey), getattr(a, "dataset", None) or "files", note
+        return _damper_series(train, grey), _damper_series(val, grey), data.dataset or "files", note
     given = [opt for attr, opt in (("dataset", "--dataset"), ("columns", "--columns"), ("units", "--units"),
-                                   ("sample_rate", "--sample-rate"), ("current", "--current"), ("clip", "--clip"),
-                                   ("resample", "--resample"), ("grey_box", "--grey-box"), ("compare", "--compare"))
-             if getattr(a, attr, None)]
+                                   ("sample_rate", "--sample-rate"), ("current", "--current"), ("clip", "--clip"))
+             if getattr(data, attr)]
+    given += [opt for attr, opt in (("resample", "--resample"), ("grey_box", "--grey-box"), ("compare", "--compare"))
+              if getattr(a, attr, None)]
     if given:
         raise DataError(f"{', '.join(given)} appl{'y' if len(given) > 1 else 'ies'} to damper records (inputs and "
                         f"output among x, v, f, i); for generic series drop {'them' if len(given) > 1 else 'it'}")
-    if not getattr(a, "data", None):
+    if not data.data:
         raise DataError("no training data: give --data FILE... (CSV/Parquet/.mat) or --dataset NAME")
     from sysid.data.series import load_series
 
     names = list(dict.fromkeys([*inputs, output]))
-    train = load_series(a.data, names)
-    val = load_series(a.validate, names) if getattr(a, "validate", None) else []
-    return train, val, Path(a.data[0]).stem, None
+    train = load_series(data.data, names)
+    val = load_series(data.validate, names) if data.validate else []
+    return train, val, Path(data.data[0]).stem, None
 
 
 def _parse_bounds(text: str | None, option: str) -> tuple[float, float] | None:
@@ -223,12 +230,12 @@ def run_narx(a: argparse.Namespace) -> int:
     lags = parse_lags(a.lags)
     transforms = parse_mapping(getattr(a, "transforms", None), "transforms") or None
     clip = _parse_bounds(getattr(a, "output_clip", None), "--output-clip")
-    data_clip = getattr(a, "clip", None)
-    if data_clip and "=" not in str(data_clip):  # the older --clip LO:HI: the output bounds
+    data = DataOptions.from_args(a)
+    if data.clip and "=" not in str(data.clip):  # the older --clip LO:HI: the output bounds
         if clip is not None:
             raise DataError("give the output bounds once: --output-clip LO:HI (not also --clip LO:HI)")
-        clip = _parse_bounds(data_clip, "--clip")
-        a = argparse.Namespace(**{**vars(a), "clip": None})
+        clip = _parse_bounds(data.clip, "--clip")
+        data = data.replace(clip=None)
     grey = None
     if getattr(a, "grey_box", None):
         from sysid.artefacts import load_bouc_wen
@@ -236,16 +243,11 @@ def run_narx(a: argparse.Namespace) -> int:
         grey = (load_bouc_wen(a.grey_box), f"in `{a.grey_box}`")
         if output != "f":
             raise DataError(f"--grey-box adds a Bouc-Wen force model: the output must be f, not {output!r}")
-    series = getattr(a, "_series", None)
     notes: list[str] = []
-    if series is not None:  # set by `tune`: (train, search-validation, test)
-        train, val, test = series
-        source = Path(a.data[0]).stem if getattr(a, "data", None) else "series"
-    else:
-        train, val, source, note = load_data(a, inputs, output, grey[0] if grey else None)
-        test = []
-        if note:
-            notes.append(note)
+    train, val, source, note = load_data(a, inputs, output, grey[0] if grey else None, data=data)
+    test: list[dict] = []
+    if note:
+        notes.append(note)
     net = _lm_kwargs(a, "narx")
     if getattr(a, "normalize", None):
         net["normalize"] = a.normalize

@@ -8,7 +8,7 @@ from typing import Any
 
 from sysid._cli import add_frame_option, add_stride_option, add_synthetic_option, parse_floats
 from sysid._errors import DataError
-from sysid.data.options import add_data_options, records_from_args
+from sysid.data.options import DataOptions, add_data_options, records_from_args
 
 
 def _common(p: argparse.ArgumentParser, hidden: str) -> None:
@@ -90,7 +90,7 @@ def _check_epochs(a: argparse.Namespace) -> None:
 def damper_records(a: argparse.Namespace):
     """Training and validation damper records of the data options (default: the ``rotary_mr`` campaign), and
     the name of their source (the dataset, or ``"files"``)."""
-    train, val = records_from_args(a, default_dataset="rotary_mr")
+    train, val = records_from_args(DataOptions.from_args(a), default_dataset="rotary_mr")
     return train, val, (a.dataset or ("files" if a.data else "rotary_mr"))
 
 

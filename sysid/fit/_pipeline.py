@@ -242,10 +242,10 @@ def _plan(a: argparse.Namespace) -> tuple[list[Stage], Path]:
     if a.out is None:
         raise DataError("with --data, give the output folder: --out DIR (reports/ holds the bundled campaigns)")
     from sysid.data.io import expand_paths
-    from sysid.data.options import records_from_args
+    from sysid.data.options import DataOptions, records_from_args
     from sysid.networks.inverse import sample_rate
 
-    train, val = records_from_args(a)  # checks every file and option now, before any stage runs
+    train, val = records_from_args(DataOptions.from_args(a))  # checks every file and option now, before any stage runs
     fs = sample_rate(list(train) + list(val))
     if fs is None:
         raise DataError("the records have different sample rates; the controller runs at one rate: resample them "

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from sysid._cli import add_frame_option, add_stride_option, add_synthetic_option
 from sysid._errors import DataError
-from sysid.data.options import add_data_options
+from sysid.data.options import DataOptions, add_data_options
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -90,8 +90,8 @@ def _narx_setup(a: argparse.Namespace):
     train, val, source, _ = load_data(a, inputs, a.output, None)
     test: list = []
     if a.test:
-        test, _, _, _ = load_data(argparse.Namespace(**{**vars(a), "data": a.test, "validate": None,
-                                                        "dataset": None}), inputs, a.output, None)
+        tests = DataOptions.from_args(a).replace(data=a.test, validate=None, dataset=None)
+        test, _, _, _ = load_data(a, inputs, a.output, None, data=tests)
     elif len(val) >= 2 and a.dataset:
         k = max(1, len(val) * 2 // 3)
         val, test = val[:k], val[k:]
@@ -126,8 +126,7 @@ def _setup(a: argparse.Namespace):
     train, val, source = damper_records(a)
     test = None
     if a.test:  # the same file options as --data
-        test, _ = records_from_args(argparse.Namespace(**{**vars(a), "data": a.test, "validate": None,
-                                                          "dataset": None}))
+        test, _ = records_from_args(DataOptions.from_args(a).replace(data=a.test, validate=None, dataset=None))
     val, test = setups.split_for_search(val, test)
     damper, damper_desc = damper_model(a.damper, source)
     plant, frame = loop_plant(a.damper, source, a.frame) if a.objective == "closed-loop" else (None, None)
