@@ -11,7 +11,7 @@ Measured, in one process:
 * the full evaluation protocol (``sysid.evaluate.evaluate``; ``--quick``: the quick protocol) on all threads,
   stand-in networks, figures not drawn.
 
-The networks are the development stand-ins of ``tests/standin.py`` (a test fixture) (the time depends only on their
+The networks are the development stand-ins of :mod:`sysid.control.standin` (the time depends only on their
 size). Run::
 
     python benchmarks/bench_closed_loop.py           # full protocol timing included
@@ -30,9 +30,7 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
@@ -41,11 +39,9 @@ from sysid.control.calibration import calibrate  # noqa: E402
 from sysid.control.controllers import NNMRC, ExactInverseFNS, PassiveViscous  # noqa: E402
 from sysid.control.excitation import paper_harmonic, sweep  # noqa: E402
 from sysid.control.simulate import ClosedLoop, Scenario, harmonic_scenario, simulate_solve_ivp  # noqa: E402
+from sysid.control.standin import standin_inverse, standin_reference  # noqa: E402
 from sysid.control.structure import reference_frame  # noqa: E402
 from sysid.evaluate import EvalConfig, evaluate  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test fixture's stand-in networks
-from standin import standin_inverse, standin_reference  # noqa: E402
 
 
 def best_time(fn, repeats: int) -> float:

@@ -58,9 +58,13 @@ from scipy import signal  # noqa: E402
 
 torch.set_num_threads(1)
 
-from sysid.models.narx import NARXRegressor, _build_phi  # noqa: E402
+from sysid.models.narx import _build_phi  # noqa: E402
 from sysid.networks.narx import NARX_PLATEAU  # noqa: E402
-from sysid.train import LMOptions, block_split  # noqa: E402
+from sysid.train import (  # noqa: E402
+    LMOptions,
+    NARXRegressor,
+    block_split,
+)
 from sysid.train.simulation import SIMULATION_LM  # noqa: E402
 
 FS = 750.0  # working sampling frequency [Hz]

@@ -10,7 +10,7 @@ Measured, in one process, on the harmonic case of the reference frame with the T
   study by the scenario count; its x5 values are checked equal to the batch's.
 
 The networks are the committed ones (``reports/inverse-rotary_mr/model``, ``reports/reference/model``) when
-present, else the stand-ins of ``tests/standin.py`` (the time depends on the networks' size; the line says
+present, else the stand-ins of :mod:`sysid.control.standin` (the time depends on the networks' size; the line says
 which). The controllers are the evaluation's headline ones for the committed networks (formula gains,
 clipped-optimal r = 2e-3, passive-on 1 A). BLAS threads are pinned to 1; numba uses all its threads. Run::
 
@@ -30,7 +30,6 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -56,10 +55,9 @@ def networks(omega1: float):
 
         inv, ref = load_models(inv_dir, ref_dir)
         return inv, ref, "committed networks"
-    sys.path.insert(0, str(ROOT / "tests"))
-    from standin import standin_inverse, standin_reference
+    from sysid.control.standin import standin_inverse, standin_reference
 
-    return standin_inverse(seed=0), standin_reference(omega1, seed=0), "stand-in networks (tests/standin.py)"
+    return standin_inverse(seed=0), standin_reference(omega1, seed=0), "stand-in networks (sysid.control.standin)"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from standin import standin_inverse, standin_reference
 
 from sysid._errors import DataError, SysidError
 from sysid.artefacts import load_policy
@@ -27,6 +26,7 @@ from sysid.control.kernel import DM_CLASSIC, exact_inverse_current
 from sysid.control.metrics import cycle_peak_rms
 from sysid.control.policy import MLPPolicy, policy_from_dict, policy_from_narx
 from sysid.control.simulate import ClosedLoop, Scenario, harmonic_scenario, random_scenario, simulate_solve_ivp
+from sysid.control.standin import standin_inverse, standin_reference
 from sysid.control.structure import reference_frame
 from sysid.models.bouc_wen import ClassicBoucWen
 

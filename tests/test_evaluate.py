@@ -8,9 +8,9 @@ import sys
 
 import numpy as np
 import pytest
-from standin import standin_inverse, standin_reference
 
 from sysid.control import reference_frame
+from sysid.control.standin import standin_inverse, standin_reference
 from sysid.evaluate import CONTROLLER_KEYS, EvalConfig, evaluate, main
 from sysid.evaluate._report import write_report
 

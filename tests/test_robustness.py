@@ -12,7 +12,6 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
-from standin import standin_inverse, standin_reference
 
 from sysid._errors import DataError
 from sysid.control.calibration import calibrate
@@ -30,6 +29,7 @@ from sysid.control.imperfections import Imperfections
 from sysid.control.kernel import LAW_VISCOUS, P_C, REAL_FORCE_ZOH, normal_stream
 from sysid.control.mismatch import DriftFactors, card_covariance, draw_drift, drift_plant
 from sysid.control.simulate import ClosedLoop, harmonic_scenario
+from sysid.control.standin import standin_inverse, standin_reference
 from sysid.evaluate import EvalConfig, evaluate
 from sysid.evaluate._report import write_report
 from sysid.evaluate.robustness import CONTROLLERS, SCENARIOS, RobustnessConfig, run_robustness

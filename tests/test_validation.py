@@ -9,7 +9,6 @@ import sys
 
 import numpy as np
 import pytest
-from standin import standin_inverse, standin_reference
 
 from sysid._errors import DataError
 from sysid.artefacts import load_policy
@@ -25,6 +24,7 @@ from sysid.control import (
     with_force_history,
 )
 from sysid.control.simulate import harmonic_scenario
+from sysid.control.standin import standin_inverse, standin_reference
 from sysid.control.validation import (
     VALIDATION_RATIOS,
     VALIDATION_SEEDS,

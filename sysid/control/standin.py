@@ -1,4 +1,4 @@
-"""Stand-in networks for testing and benchmarking the closed loop (a test fixture, not shipped in the package).
+"""Stand-in networks for exercising the closed loop without the trained ones (tests, benchmarks).
 
 The closed-loop controllers ``mr_viscous`` and ``nn_mrc`` need an inverse damper network and an F+NS
 reference network. The project trains those with its own Levenberg-Marquardt NARX trainer
