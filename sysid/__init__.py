@@ -4,8 +4,8 @@ Packages (layers, lowest first; see ARCHITECTURE.md)
 ----------------------------------------------------
 data            damper test records: loaders, units, sample rate, clipping, saturation, shared data options
 datasets        the bundled campaigns (rotary_mr synthetic, utfsm_mts real)
-models          Bouc-Wen simulators (classic / Spencer), the F+NS law, activations, MLP and NARX regressors
-train           Levenberg-Marquardt trainer (LMOptions, trainlm / trainbr semantics)
+models          Bouc-Wen simulators (classic / Spencer), the F+NS law, activations, the MLP network, NARX regressors
+train           Levenberg-Marquardt trainer (LMOptions, trainlm / trainbr semantics), LMMLPRegressor, NARXRegressor
 identification  Bouc-Wen parameter identification (BoucWenFitter, uncertainty, cards)
 networks        the paper's inverse and reference networks: recipes and model cards
 control         shear frame, calibration, controllers, plant, the compiled closed-loop kernel, simulation
