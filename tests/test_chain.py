@@ -59,6 +59,7 @@ def _x5(plant: Plant, frame, controllers) -> np.ndarray:
     return np.array([r.metrics()["x5"] for r in res])
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("kind", ["classic", "spencer"])
 def test_loop_with_the_fitted_card_responds_like_the_true_damper(kind, tmp_path):
     truth = ClassicBoucWen(**CLASSIC) if kind == "classic" else SpencerBoucWen.spencer1997()
@@ -83,6 +84,7 @@ def test_loop_with_the_fitted_card_responds_like_the_true_damper(kind, tmp_path)
 
 
 @pytest.mark.slow
+@pytest.mark.e2e
 def test_main_job_on_one_voltage_record_at_3_khz(tmp_path):
     """The README's own-damper command on one 5 s record: cm, V, 4-decimal time stamps at 3004.8 Hz, command
     noise below zero (clipped), a classic damper; every stage runs and the loop runs at the record's rate."""

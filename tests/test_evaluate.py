@@ -163,6 +163,7 @@ def test_report_files(report):
     assert not list(out.glob(".*.tmp"))
 
 
+@pytest.mark.e2e
 def test_cli_runs_with_model_folders(nets, tmp_path, monkeypatch, capsys):
     """Two network pairs (paired in order); the README states the command with its seed, which reproduces the run."""
     inv, ref = nets
@@ -195,6 +196,7 @@ def test_cli_runs_with_model_folders(nets, tmp_path, monkeypatch, capsys):
         (["--robustness", "--plant-card", "{tmp}/empty"], "no parameters.json"),
     ],
 )
+@pytest.mark.e2e
 def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, args, message):
     (tmp_path / "empty").mkdir()
     argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
@@ -222,6 +224,7 @@ def test_controller_rate_is_the_networks_rate(nets):
         controller_dt(inv, fast)
 
 
+@pytest.mark.e2e
 def test_cli_with_an_identified_spencer_damper_on_the_scaled_frame(nets, tmp_path, monkeypatch):
     """--damper CARD --frame scaled: the Spencer plant runs every controller and results.json records the frame,
     the card's hash and its command range, which sets the off/on levels (0 and 1 A here)."""

@@ -48,6 +48,7 @@ def run(argv, capsys):
     return rc, cap.out, cap.err
 
 
+@pytest.mark.e2e
 def test_cli_writes_card_and_loadable_model(files, tmp_path, capsys):
     out = tmp_path / "fit"
     rc, so, se = run(["bouc-wen", "--data", str(files / "train"), "--validate", str(files / "val.csv"),
@@ -84,6 +85,7 @@ def test_cli_writes_card_and_loadable_model(files, tmp_path, capsys):
     assert "f_pred" in df and np.sqrt(np.mean((df["f_pred"] - df["force"]) ** 2)) < 0.5  # noise is 0.2 N
 
 
+@pytest.mark.e2e
 def test_cli_per_current(files, tmp_path, capsys):
     out = tmp_path / "pc"
     rc, so, se = run(["bouc-wen", "--data", str(files / "si"), "--mode", "per-current", "--out", str(out),

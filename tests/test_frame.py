@@ -73,6 +73,7 @@ def test_missing_frame_file(tmp_path):
         resolve_frame(tmp_path / "nope.json", Plant.table1())
 
 
+@pytest.mark.e2e
 def test_cli_bad_frame_and_damper_are_one_line(tmp_path, capsys):
     """Checked before any network is loaded: one line on stderr, exit 2, nothing written (the frame through a
     real process, the damper in-process)."""

@@ -3,7 +3,8 @@
 The writer runs in a subprocess, writes the first file of a new version of ``model/``, signals that it is in
 the middle of the write and waits; the test kills it (SIGKILL: no handler, no ``finally``, no cleanup) and
 checks the folder. The previous version must be intact, byte for byte, and nothing partial may be visible
-under the folder's name. Not part of the identifiability suite (no marker): it checks the output layer.
+under the folder's name. In the identifiability suite (``-m identifiability``) as its name says: the known truth
+is the previous folder, byte for byte.
 """
 
 from __future__ import annotations
@@ -15,6 +16,10 @@ import sys
 import textwrap
 import time
 from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.identifiability
 
 WRITER = textwrap.dedent(
     """

@@ -174,6 +174,7 @@ def _damper_csv(path, dt: float, seconds: float = 4.0) -> None:
     pd.DataFrame({"t": t, "x": x, "v": v, "f": 2000 * v + 1e4 * x, "i": np.full(t.size, 0.5)}).to_csv(path, index=False)
 
 
+@pytest.mark.e2e
 def test_narx_command_refuses_mixed_sample_rates_and_resamples(tmp_path):
     """Lags count samples: records at 1 ms and 2 ms are refused (exit 2, one line naming both rates) unless
     --resample makes them one rate; the card records the resampling."""
@@ -199,6 +200,7 @@ def test_narx_command_refuses_mixed_sample_rates_and_resamples(tmp_path):
     assert card["metrics"]["train"]["nrmse"] < 0.05
 
 
+@pytest.mark.e2e
 def test_narx_command_simulation_loss_card_has_before_and_after(tmp_path):
     import json
 

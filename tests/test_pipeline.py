@@ -9,6 +9,7 @@ import pytest
 from sysid.fit import main
 
 
+@pytest.mark.e2e
 def test_quick_pipeline_writes_every_card_and_index(quick_reports):
     out = quick_reports
     for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts", "bouc-wen-utfsm_mts-per-current", "inverse-utfsm_mts",
@@ -44,6 +45,7 @@ def _criteria(quick_reports):
     return res, {c["name"]: c for c in res["acceptance"]["criteria"]}
 
 
+@pytest.mark.e2e
 def test_quick_closed_loop_acceptance_sweep(quick_reports):
     """The acceptance on the --quick run, sweep criteria (docs/method.md section 7): NN-MRC with this repository's
     networks has a frequency-response peak x5 at most 0.95 of the optimal viscous damper's and below the best
@@ -57,6 +59,7 @@ def test_quick_closed_loop_acceptance_sweep(quick_reports):
     assert res["sweep"]["nn_mrc"]["x5_peak"] < 0.95 * res["sweep"]["passive_viscous"]["x5_peak"]
 
 
+@pytest.mark.e2e
 def test_quick_closed_loop_acceptance_harmonic(quick_reports):
     """The harmonic criteria of the --quick run are judged as stated: x5 against 0.85 x the best viscous damper's
     and against 1.10 x the exact inverse's, pass exactly when the value is within the threshold.
@@ -78,6 +81,7 @@ def test_quick_closed_loop_acceptance_harmonic(quick_reports):
         assert c["pass"] == (c["value"] <= c["threshold"]), n
 
 
+@pytest.mark.e2e
 def test_quick_closed_loop_report_explains_misses(quick_reports):
     """Where a criterion misses, the report says so and shows why (force tracking, saturation, lag, error split)."""
     res, crit = _criteria(quick_reports)
@@ -87,12 +91,14 @@ def test_quick_closed_loop_report_explains_misses(quick_reports):
     assert "force tracking" in table and "error split" in table and "current-filter lag" in table
 
 
+@pytest.mark.e2e
 def test_rerun_reuses_stages_by_content_key(quick_reports, capsys):
     rc = main(["pipeline", "--quick", "--out", str(quick_reports), "--stage", "reference"])
     assert rc == 0
     assert "reference              reused" in capsys.readouterr().out
 
 
+@pytest.mark.e2e
 def test_unknown_stage_is_one_line_error(tmp_path):
     r = subprocess.run([sys.executable, "-m", "sysid.fit", "pipeline", "--out", str(tmp_path), "--stage", "nope"],
                        capture_output=True, text=True)
@@ -106,6 +112,7 @@ def test_unknown_stage_is_one_line_error(tmp_path):
      "not an integer range"),
     (["reference", "--epochs", "0", "--out", "OUT"], "--epochs must be at least 1"),
 ])
+@pytest.mark.e2e
 def test_network_cli_bad_input(tmp_path, argv, msg):
     import numpy as np
     import pandas as pd
@@ -119,6 +126,7 @@ def test_network_cli_bad_input(tmp_path, argv, msg):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.e2e
 def test_predict_cli_runs_a_network(quick_reports, tmp_path):
     import pandas as pd
 
@@ -139,6 +147,7 @@ def test_predict_cli_runs_a_network(quick_reports, tmp_path):
     assert "i_pred" in pred and p.isna().sum() < 50 and p.dropna().between(0, 2.0).all()
 
 
+@pytest.mark.e2e
 def test_narx_cli_fit_and_predict_roundtrip(tmp_path):
     """Generic NARX on a CSV: the CLI fits a known nonlinear ARX system and predict reproduces the card."""
     import numpy as np

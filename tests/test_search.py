@@ -196,6 +196,7 @@ def base(data, tmp_path_factory):
 # ------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.e2e
 def test_killed_study_resumes_with_same_command(data, tmp_path):
     out, n = tmp_path / "kill", 30
     journal = out / "study.journal"
@@ -244,6 +245,7 @@ def test_killed_study_resumes_with_same_command(data, tmp_path):
 # ------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.e2e
 def test_two_workers_share_a_journal_exactly(data, tmp_path):
     out, n = tmp_path / "jobs", 16
     journal = out / "study.journal"
@@ -277,6 +279,7 @@ def _gone(pid: int) -> bool:
         return True
 
 
+@pytest.mark.e2e
 def test_workers_stop_when_the_jobs_process_is_killed(data, tmp_path):
     """SIGKILL on the ``--jobs 2`` process also ends its worker (no orphan finishes the budget alone), and the
     same command resumes the study to exactly N trials."""
@@ -317,6 +320,7 @@ def test_workers_stop_when_the_jobs_process_is_killed(data, tmp_path):
 # ------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.e2e
 def test_two_processes_share_postgresql_exactly(data, tmp_path, postgres_url):
     name, n = f"pg-{uuid.uuid4().hex[:8]}", 14
 
@@ -356,6 +360,7 @@ def test_two_processes_share_postgresql_exactly(data, tmp_path, postgres_url):
 # ------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.e2e
 def test_same_seed_same_sequence(data, tmp_path, base):
     runs = []
     for d in ("r1", "r2"):
@@ -388,6 +393,7 @@ def _tiny_inverse_args(d: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("case", ["unreachable", "malformed", "other_space", "zero_trials"])
+@pytest.mark.e2e
 def test_bad_input_is_refused_and_study_untouched(case, data, base, tmp_path):
     journal = base / "study.journal"
     before = journal.read_bytes()

@@ -139,6 +139,7 @@ def _tiny_tune(out, *extra):
             "--quiet", "--out", str(out), *extra]
 
 
+@pytest.mark.e2e
 def test_closed_loop_search_writes_a_model_that_reproduces_its_trial(tmp_path):
     r = subprocess.run(_tiny_tune(tmp_path / "t"), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -155,6 +156,7 @@ def test_closed_loop_search_writes_a_model_that_reproduces_its_trial(tmp_path):
     assert "## Closed loop" in md and "exact inverse" in md
 
 
+@pytest.mark.e2e
 def test_closed_loop_objective_is_refused_for_other_searches(tmp_path):
     r = subprocess.run([sys.executable, "-m", "sysid.fit", "tune", "narx", "--objective", "closed-loop",
                         "--trials", "1", "--out", str(tmp_path / "r")], capture_output=True, text=True, timeout=300)
@@ -163,6 +165,7 @@ def test_closed_loop_objective_is_refused_for_other_searches(tmp_path):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.e2e
 def test_inverse_cli_records_the_force_history(tmp_path):
     out = tmp_path / "inv"
     r = subprocess.run([sys.executable, "-m", "sysid.fit", "inverse", "--dataset", "rotary_mr", "--epochs", "3",
@@ -213,6 +216,7 @@ def test_reference_validation_separates_a_good_network_from_a_wrong_one(ref_vali
     assert [c["excitation"] for c in bad["cases"]] == ["harmonic 1.05 f1", "random seed 101"]
 
 
+@pytest.mark.e2e
 def test_reference_cli_closed_loop_check(tmp_path):
     out = tmp_path / "ref"
     r = subprocess.run([sys.executable, "-m", "sysid.fit", "reference", "--epochs", "5", "--stride", "8",
@@ -224,6 +228,7 @@ def test_reference_cli_closed_loop_check(tmp_path):
     assert "## Closed loop" in (out / "model_card.md").read_text()
 
 
+@pytest.mark.e2e
 def test_closed_loop_reference_search_reproduces_its_trial(tmp_path):
     out = tmp_path / "rs"
     r = subprocess.run([sys.executable, "-m", "sysid.fit", "tune", "reference", "--objective", "closed-loop",
