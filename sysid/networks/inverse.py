@@ -321,7 +321,7 @@ def fit_inverse(train: Sequence[DamperRecord], val: Sequence[DamperRecord] = (),
     i_max : float, optional
         Output clip [A]; default the largest training command.
     **lm
-        Trainer options of :class:`~sysid.train.NARXRegressor` (``epochs``, ``mu``, ``sample_stride``...).
+        Keywords of :class:`~sysid.train.NARXRegressor` (``lm=LMOptions(epochs=...)``, ``sample_stride``...).
 
     Returns
     -------
@@ -382,8 +382,8 @@ def train_inverse(out: str | Path, train: Sequence[DamperRecord], val: Sequence[
     closed_loop_check : bool
         Also score the network in the closed loop (:class:`sysid.control.validation.InverseValidation`).
     lm : mapping, optional
-        Trainer options (``epochs``, ``mu``, ``max_fail``, ``regularization``, ``l2``, ``activation``,
-        ``normalize``, ``device``, ``callback``).
+        Keywords of :class:`~sysid.train.NARXRegressor`: ``lm`` (an :class:`~sysid.train.LMOptions`),
+        ``activation``, ``normalize``, ``device``, ``callback``.
     search : SearchInfo, optional
         The search that chose these settings (its summary and card section).
 

@@ -116,7 +116,7 @@ def fit_reference(f1: float, *, amplitudes=(1e-3, 2.5e-3, 4e-3, 6e-3, 8e-3, 10e-
     lags, lag_step, hidden, seed
         Regressors ``0..lags`` of ``x`` and ``v`` spaced by ``lag_step`` samples; hidden-layer widths.
     **lm
-        Trainer options of :class:`~sysid.train.NARXRegressor`.
+        Keywords of :class:`~sysid.train.NARXRegressor` (``lm=LMOptions(epochs=...)``, ``sample_stride``...).
 
     Returns
     -------
@@ -186,7 +186,8 @@ def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Seq
     closed_loop_check : bool
         Also check the network in the closed loop (:class:`sysid.control.validation.ReferenceValidation`).
     lm : mapping, optional
-        Trainer options (``epochs``, ``mu``, ``max_fail``, ``activation``, ``callback``...).
+        Keywords of :class:`~sysid.train.NARXRegressor`: ``lm`` (an :class:`~sysid.train.LMOptions`), ``activation``,
+        ``callback``...
     search : SearchInfo, optional
         The search that chose these settings; ``search_validation`` its validation records (scored in the card).
     fs : float
