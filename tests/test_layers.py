@@ -2,8 +2,9 @@
 
 Every module of ``sysid`` is read with :mod:`ast` (never imported), and every ``import`` / ``from ... import``
 in it counts, those inside functions included: a deferred import is still a dependency. The one exception is
-an import under ``if TYPE_CHECKING:`` (annotations only, never run): it may reach any layer. A second check:
-no import cycle among the modules through their module-level imports (the ones run at import time).
+an import under ``if TYPE_CHECKING:`` (annotations only, never run): it may reach any layer. A ``__main__`` module
+is a command (layer 6). Then the cycles: none among the modules through their module-level imports (the ones run
+at import time), and none through the deferred ones either.
 """
 
 from __future__ import annotations

@@ -284,6 +284,7 @@ def test_the_study_is_reproducible_from_its_seed(loop, controllers):
                                                  "share_at_or_below_085": 0.0, "n_diverged": 0}
 
 
+@pytest.mark.e2e
 def test_the_acceptance_reports_the_new_criteria(nets, tmp_path):
     """With the robustness study and two network pairs: the eight criteria in order, each recomputed here from the
     results (and the robustness shares and percentiles from the per-sample file), every pair judged."""
