@@ -248,7 +248,7 @@ def test_to_excitation_resamples_a_sine_within_the_interpolation_bound(tmp_path)
     p = tmp_path / "sine.csv"
     write_csv(p, t, amp * np.sin(2 * np.pi * f * t) / G, header="t [s], ag [g]")
     gm = read_ground_motion(p)
-    ex = gm.to_excitation(1e-3)
+    ex = to_excitation(gm, 1e-3)
     assert isinstance(ex, SampledExcitation) and ex.dt == 1e-3 and ex.ag.size == 2001
     assert ex.duration == pytest.approx(gm.duration, abs=1e-12)
     np.testing.assert_array_equal(ex.ag[::5], gm.ag)  # the record's own samples are kept

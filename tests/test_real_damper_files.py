@@ -252,8 +252,8 @@ def test_grey_box_narx_carries_its_card_and_predict_returns_the_whole_force(tmp_
     """A grey-box NARX on the residual of a Bouc-Wen card: the folder holds the card (hash recorded), and
     ``python -m sysid.predict`` returns f_bw + residual, the same as computing both here."""
     from sysid.identification import BoucWenFitter, load_model
-    from sysid.models.narx import NARXRegressor
     from sysid.predict import main as predict_main
+    from sysid.train import NARXRegressor
 
     truth = ClassicBoucWen(**CLASSIC)
     recs = synthetic_records(truth, (0.0, 2.0), fs=1000.0, stroke=8e-3, velocity=0.08, n_records=2, duration=4.0,

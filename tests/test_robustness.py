@@ -12,7 +12,6 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
-from standin import standin_inverse, standin_reference
 
 from sysid._errors import DataError
 from sysid.control.calibration import calibrate
@@ -31,6 +30,7 @@ from sysid.control.kernel import normal_stream
 from sysid.control.kernel_layout import LAW_VISCOUS, P_C, REAL_FORCE_ZOH
 from sysid.control.mismatch import DriftFactors, card_covariance, draw_drift, drift_plant
 from sysid.control.simulate import ClosedLoop, harmonic_scenario
+from sysid.control.standin import standin_inverse, standin_reference
 from sysid.evaluate import EvalConfig, evaluate
 from sysid.evaluate._report import write_report
 from sysid.evaluate.robustness import CONTROLLERS, SCENARIOS, RobustnessConfig, run_robustness
@@ -286,6 +286,7 @@ def test_the_study_is_reproducible_from_its_seed(loop, controllers):
                                                  "share_at_or_below_085": 0.0, "n_diverged": 0}
 
 
+@pytest.mark.e2e
 def test_the_acceptance_reports_the_new_criteria(nets, tmp_path):
     """With the robustness study and two network pairs: the eight criteria in order, each recomputed here from the
     results (and the robustness shares and percentiles from the per-sample file), every pair judged."""

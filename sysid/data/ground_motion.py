@@ -32,7 +32,7 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -40,9 +40,6 @@ from sysid._errors import DataError
 from sysid.data.record import UNIFORM_RTOL
 from sysid.data.resolution import print_quantum
 from sysid.data.units import UNITS
-
-if TYPE_CHECKING:  # pragma: no cover
-    from sysid.control.excitation import SampledExcitation
 
 __all__ = ["ACCELERATION_UNITS", "G", "GroundMotion", "read_ground_motion"]
 
@@ -121,13 +118,6 @@ class GroundMotion:
     def pga(self) -> float:
         """Peak ground acceleration ``max |ag|`` [m/s^2]."""
         return float(np.max(np.abs(self.ag)))
-
-    def to_excitation(self, dt_loop: float, *, tail: float = 0.0) -> SampledExcitation:
-        """The loop's excitation at the controller interval ``dt_loop`` [s]: see
-        :func:`sysid.control.excitation.to_excitation`."""
-        from sysid.control.excitation import to_excitation
-
-        return to_excitation(self, dt_loop, tail=tail)
 
 
 def read_ground_motion(path: str | os.PathLike, *, fmt: str | None = None, units: dict[str, str] | None = None,

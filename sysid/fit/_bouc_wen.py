@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 
 from sysid._errors import DataError
-from sysid.data.options import DATASETS, add_data_options, records_from_args
+from sysid.data.options import DATASETS, DataOptions, add_data_options, records_from_args
 
 #: options of ``bouc-wen`` that change the fit and that ``pipeline --data`` passes on to its fit stage, as
 #: (argparse dest, flag); ``--mode`` is not among them (the closed loop needs the current dependence: the pipeline
@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
 
     prefer_workqueue()  # an entry point may pick numba's threading layer (see sysid.identification._batch)
 
-    train, val = records_from_args(args)
+    train, val = records_from_args(DataOptions.from_args(args))
     fitter = BoucWenFitter(
         model=args.model, mode=args.mode, alpha_degree=args.alpha_degree, shape_current=args.shape_current,
         fixed=_parse_fix(args.fix) or None, free=tuple(s.strip() for s in args.free.split(",")) if args.free else (),

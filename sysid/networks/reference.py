@@ -22,8 +22,8 @@ import numpy as np
 
 from sysid._io import atomic_dir
 from sysid.metrics import regression_metrics
-from sysid.models.narx import NARXRegressor
 from sysid.models.reference import harmonic_motion, modulated_motion
+from sysid.train.narx import NARXRegressor
 
 __all__ = ["evaluate_reference", "fit_reference", "make_reference_model", "random_harmonic",
            "reference_frequency_response", "train_reference", "training_motion", "verification_motion"]
@@ -116,7 +116,7 @@ def fit_reference(f1: float, *, amplitudes=(1e-3, 2.5e-3, 4e-3, 6e-3, 8e-3, 10e-
     lags, lag_step, hidden, seed
         Regressors ``0..lags`` of ``x`` and ``v`` spaced by ``lag_step`` samples; hidden-layer widths.
     **lm
-        Trainer options of :class:`~sysid.models.narx.NARXRegressor`.
+        Keywords of :class:`~sysid.train.NARXRegressor` (``lm=LMOptions(epochs=...)``, ``sample_stride``...).
 
     Returns
     -------
@@ -188,7 +188,8 @@ def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Seq
         record, at the network's rate ``fs`` (:class:`sysid.design.validation.ReferenceValidation` on the
         check's frame and damper).
     lm : mapping, optional
-        Trainer options (``epochs``, ``mu``, ``max_fail``, ``activation``, ``callback``...).
+        Keywords of :class:`~sysid.train.NARXRegressor`: ``lm`` (an :class:`~sysid.train.LMOptions`), ``activation``,
+        ``callback``...
     search : SearchInfo, optional
         The search that chose these settings; ``search_validation`` its validation records (scored in the card).
     fs : float
