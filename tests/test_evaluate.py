@@ -146,7 +146,7 @@ def test_acceptance_is_computed(report):
     vd = acc["verdict"]
     assert vd["realisation"]["of"] == 3
     assert vd["controller"]["of"] + len(vd["device_limits"]) == 5
-    assert acc["all_pass"] == all(p for _, _, p in expected)
+    assert acc["all_pass"] == all(p for _, _, p, _ in expected)
     if not acc["all_pass"]:
         assert acc["why"], "a failed acceptance must say why"
     assert [c["id"] for c in acc["not_assessed"]] == ["robust_mismatch", "robust_realistic"]

@@ -51,8 +51,10 @@ def test_quick_closed_loop_acceptance_sweep(quick_reports):
     networks has a frequency-response peak x5 at most 0.95 of the optimal viscous damper's and below the best
     passive-on peak."""
     res, crit = _criteria(quick_reports)
-    assert len(crit) == 6  # x5 harmonic and sweep (4), random x5 RMS, a5; the robustness two need --robustness
-    sweep = {n: c for n, c in crit.items() if n.startswith("sweep peak x5")}
+    # x5 harmonic and sweep (3), the realisation against the exact inverse (3), random x5 RMS, a5; the robustness
+    # two need --robustness
+    assert len(crit) == 8
+    sweep = {n: c for n, c in crit.items() if n.startswith("sweep peak x5") and c["tests"] == "controller"}
     assert len(sweep) == 2
     for n, c in sweep.items():
         assert c["pass"], f"{n}: ratio {c['ratio']:.3f}"

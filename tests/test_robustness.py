@@ -298,8 +298,9 @@ def test_the_acceptance_reports_the_new_criteria(nets, tmp_path):
     res = write_report(res, responses, tmp_path)
     acc = res["acceptance"]
     assert [c["id"] for c in acc["criteria"]] == ["harmonic_x5", "sweep_vs_viscous", "sweep_vs_passive_on",
-                                                  "vs_exact_inverse", "random_x5", "harmonic_a5", "robust_mismatch",
-                                                  "robust_realistic"]
+                                                  "vs_exact_inverse", "sweep_vs_exact_inverse",
+                                                  "random_vs_exact_inverse", "random_x5", "harmonic_a5",
+                                                  "robust_mismatch", "robust_realistic"]
     assert acc["not_assessed"] == [] and acc["all_pass"] == all(c["pass"] for c in acc["criteria"])
     crit = {c["id"]: c for c in acc["criteria"]}
     H, R = res["harmonic"], res["random"]
@@ -313,7 +314,10 @@ def test_the_acceptance_reports_the_new_criteria(nets, tmp_path):
     assert crit["random_x5"]["pass"] is bool(nn_r <= best)
     visc_a5 = min(v["a5"] for v in H["passive_viscous"]["variants"].values())
     assert crit["harmonic_a5"]["pass"] is bool(H["nn_mrc"]["a5"] <= visc_a5)
-    assert all(len(c["pairs"]) == 2 for c in acc["criteria"][:6])
+    assert all(len(c["pairs"]) == 2 for c in acc["criteria"][:8])
+    # the robustness criteria are judged against the exact inverse too (a limit of the device when it misses them)
+    for cid in ("robust_mismatch", "robust_realistic"):
+        assert crit[cid]["tests"] == "controller" and "exact_inverse" in crit[cid]
     # robustness: results.json layout, and the shares and percentiles from the per-sample file
     rob = res["robustness"]
     assert tuple(rob) == SCENARIOS and all(tuple(v) == CONTROLLERS for v in rob.values())
@@ -337,4 +341,4 @@ def test_the_acceptance_reports_the_new_criteria(nets, tmp_path):
 
     bare = {k: v for k, v in res.items() if k != "robustness"}
     a2 = acceptance(bare)
-    assert [c["id"] for c in a2["not_assessed"]] == ["robust_mismatch", "robust_realistic"] and len(a2["criteria"]) == 6
+    assert [c["id"] for c in a2["not_assessed"]] == ["robust_mismatch", "robust_realistic"] and len(a2["criteria"]) == 8
