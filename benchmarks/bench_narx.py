@@ -58,8 +58,8 @@ from scipy import signal  # noqa: E402
 
 torch.set_num_threads(1)
 
-from sysid.models.narx import _build_phi  # noqa: E402
-from sysid.networks.narx import NARX_PLATEAU  # noqa: E402
+from sysid.models.lagged import _build_phi  # noqa: E402
+from sysid.networks.series import NARX_PLATEAU  # noqa: E402
 from sysid.train import (  # noqa: E402
     LMOptions,
     NARXRegressor,

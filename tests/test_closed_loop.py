@@ -29,8 +29,8 @@ from sysid.control.controllers import (
 from sysid.control.excitation import Harmonic, kanai_tajimi, paper_harmonic, sweep
 from sysid.control.kernel import exact_inverse_current
 from sysid.control.kernel_layout import DM_CLASSIC
-from sysid.control.metrics import cycle_peak_rms
 from sysid.control.policy import MLPPolicy, policy_from_dict, policy_from_narx
+from sysid.control.response import cycle_peak_rms
 from sysid.control.simulate import ClosedLoop, Scenario, harmonic_scenario, random_scenario, simulate_solve_ivp
 from sysid.control.standin import standin_inverse, standin_reference
 from sysid.control.structure import reference_frame

@@ -296,8 +296,8 @@ def test_flat_top_kept_with_ignore(tmp_path):
 
 
 def test_mask_is_honoured_by_fitting_and_metrics(tmp_path):
-    from sysid.identification.metrics import record_metrics
     from sysid.identification.objective import OutputError, make_segments
+    from sysid.identification.scores import record_metrics
     from sysid.models.bouc_wen import ClassicBoucWen
 
     cols, a, b = _flat_top(_signals())

@@ -85,7 +85,7 @@ def inverse():
 
 def _float32_floor(model, rec, pred) -> float:
     """Rel error of a plain numpy float32 evaluation of the network (independent of sysid.export)."""
-    from sysid.models.narx import lagged_matrix
+    from sysid.models.lagged import lagged_matrix
 
     Phi, _, t = lagged_matrix(rec, model.lags, transforms=model.transforms, lag_step=model.lag_step)
     f32 = np.float32

@@ -25,7 +25,7 @@ import torch
 from scipy.integrate import solve_ivp
 
 from sysid.models.bouc_wen import ClassicBoucWen
-from sysid.models.narx import lagged_matrix
+from sysid.models.lagged import lagged_matrix
 from sysid.train import LMOptions, NARXRegressor
 
 pytestmark = pytest.mark.identifiability

@@ -1,4 +1,4 @@
-"""Benchmark response measures (sysid.control.measures) on responses whose measures are known in closed form."""
+"""Benchmark response measures (sysid.control.response) on responses whose measures are known in closed form."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from sysid.control.measures import BENCHMARK_KEYS, normalised, response_measures
+from sysid.control.response import BENCHMARK_KEYS, normalised, response_measures
 
 
 def _response(n=4000, dt=1e-3, f_cmd=5.0):

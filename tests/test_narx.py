@@ -8,8 +8,8 @@ import pytest
 from sklearn.base import clone
 
 from sysid._errors import DataError
+from sysid.models.lagged import lagged_matrix, regressor_specs
 from sysid.models.mlp import NumpyMLP, fit_normalization, nguyen_widrow_init
-from sysid.models.narx import lagged_matrix, regressor_specs
 from sysid.train import LMMLPRegressor, LMOptions, NARXRegressor
 
 SIGMA = 0.02

@@ -234,8 +234,8 @@ def test_narx_search_scores_trials_in_free_run_and_writes_the_best(tmp_path):
 
     import optuna
 
-    from sysid.networks.narx import _metrics, _predict
-    from sysid.search.narx import narx_setup
+    from sysid.networks.series import _metrics, _predict
+    from sysid.search.narx_setup import narx_setup
     from sysid.search.objectives import SPACES, make_objective
 
     rng = np.random.default_rng(5)

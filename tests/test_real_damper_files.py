@@ -228,7 +228,7 @@ def test_pipeline_passes_every_fit_option_to_its_fit_stage(tmp_path):
 
 # ------------------------------------------------------------------------------------------ NARX
 def test_early_stopping_blocks_spread_over_the_record_and_an_unlike_block_is_reported():
-    from sysid.networks.narx import stop_blocks
+    from sysid.networks.series import stop_blocks
 
     n, m = 6000, 20
     t = np.arange(n)

@@ -29,7 +29,6 @@ from sysid.control.controllers import (
 )
 from sysid.control.excitation import Harmonic, SampledExcitation, kanai_tajimi, paper_harmonic, sweep
 from sysid.control.imperfections import Imperfections
-from sysid.control.metrics import cycle_peak_rms, cycle_peaks, summarize
 from sysid.control.mismatch import CardCovariance, DriftFactors, card_covariance, draw_drift, drift_plant
 from sysid.control.plant import Plant, load_plant
 from sysid.control.policy import (
@@ -40,6 +39,7 @@ from sysid.control.policy import (
     policy_from_narx,
     with_force_history,
 )
+from sysid.control.response import cycle_peak_rms, cycle_peaks, summarize
 from sysid.control.simulate import (
     ClosedLoop,
     ClosedLoopResponse,

@@ -278,7 +278,7 @@ class ScenarioResult:
     rms, maxabs : ndarray, shape (2n,)
         RMS and peak ``|y|`` of the same outputs over the window.
     stats : dict
-        Damper statistics over the window (see :func:`sysid.control.metrics.damper_stats`).
+        Damper statistics over the window (see :func:`sysid.control.response.damper_stats`).
     response : ClosedLoopResponse or None
     n_floors : int
     command_unit : str
@@ -300,8 +300,8 @@ class ScenarioResult:
     channel_rms: np.ndarray | None = None
 
     def metrics(self) -> dict:
-        """Response measures: see :func:`sysid.control.metrics.summarize`."""
-        from sysid.control.metrics import summarize
+        """Response measures: see :func:`sysid.control.response.summarize`."""
+        from sysid.control.response import summarize
 
         return summarize(self)
 

@@ -49,8 +49,8 @@ from sysid._errors import DataError
 from sysid.control.calibration import calibrate
 from sysid.control.controllers import ExactInverseFNS, FNSNNInverse, ReferenceNNExactInverse
 from sysid.control.excitation import kanai_tajimi, sweep
-from sysid.control.metrics import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 from sysid.control.policy import MLPPolicy
+from sysid.control.response import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 from sysid.control.simulate import ClosedLoop, harmonic_scenario, random_scenario
 from sysid.control.structure import ShearFrame, reference_frame
 from sysid.data import DamperRecord

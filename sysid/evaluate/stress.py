@@ -6,7 +6,7 @@ networks realise the law; a structural-control reviewer also asks how the contro
 would install instead across intensities (at 0.15 m/s^2 RMS the damper's stroke stays near its pre-yield zone
 and the damper is nearly locked whatever the controller does) and under transient, non-stationary motion. Each
 case runs the headline variant of every controller of the run and the uncontrolled frame (no damper) on the
-same records; :mod:`sysid.control.measures` gives peak and RMS drift over all storeys, floor accelerations over
+same records; :mod:`sysid.control.response` gives peak and RMS drift over all storeys, floor accelerations over
 all floors, base shear, the damper's force, stroke and velocity and the command's peak, rate and chatter, and
 the structural measures normalised by the uncontrolled frame (``J1`` ... ``J6``).
 
@@ -28,7 +28,7 @@ import numpy as np
 
 from sysid.control.controllers import NoDamper
 from sysid.control.excitation import SampledExcitation, earthquake_suite, kanai_tajimi, to_excitation
-from sysid.control.measures import BENCHMARK_KEYS, normalised, response_measures
+from sysid.control.response import BENCHMARK_KEYS, normalised, response_measures
 from sysid.control.simulate import ClosedLoop, random_scenario
 
 __all__ = ["ETA_RANGE", "StressCase", "envelope_of", "run_stress", "run_unidentified", "stress_cases"]

@@ -23,7 +23,7 @@ from sysid._cli import add_stride_option
 from sysid._errors import DataError
 from sysid.data.options import DataOptions
 from sysid.fit._networks import _check_epochs, _common, _lm_kwargs, _print_metrics
-from sysid.networks.narx import NARX_PLATEAU, train_narx
+from sysid.networks.series import NARX_PLATEAU, train_narx
 
 __all__ = ["add_parser", "run_narx", "train_narx"]
 

@@ -80,9 +80,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _narx_setup(a: argparse.Namespace):
     """``tune narx``: output lags searched (``--no-feedback``: input-only models), trials scored in free run
-    (:func:`sysid.search.narx.narx_setup`); damper records or generic series as ``narx`` reads them."""
+    (:func:`sysid.search.narx_setup.narx_setup`); damper records or generic series as ``narx`` reads them."""
     from sysid.fit._narx import load_data
-    from sysid.search.narx import narx_setup
+    from sysid.search.narx_setup import narx_setup
 
     if not (a.inputs and a.output):
         raise DataError("tune narx needs --inputs and --output (and --data with --validate, or --dataset)")

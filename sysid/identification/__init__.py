@@ -18,7 +18,7 @@ record_metrics, by_factor, aggregate
 
 from sysid.identification.bouc_wen_card import BoucWenCard, PerCurrentModel, load_model
 from sysid.identification.estimator import BoucWenFitter, LevelFit, evaluate
-from sysid.identification.metrics import aggregate, by_factor, record_metrics
+from sysid.identification.scores import aggregate, by_factor, record_metrics
 from sysid.identification.uncertainty import IdentifiabilityWarning
 
 __all__ = [

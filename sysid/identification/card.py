@@ -12,7 +12,7 @@ from sysid.data import DamperRecord
 from sysid.data.record import velocity_check
 from sysid.identification.bouc_wen_card import SIMULATOR_PARAMETER
 from sysid.identification.estimator import BoucWenFitter, LevelFit, evaluate
-from sysid.identification.metrics import FACTORS, aggregate, by_factor
+from sysid.identification.scores import FACTORS, aggregate, by_factor
 from sysid.report import fmt, md_table, save_figure
 
 __all__ = ["build_card"]

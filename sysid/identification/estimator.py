@@ -144,7 +144,7 @@ def record_factors(r: DamperRecord) -> dict[str, Any]:
 def _periodic_frequency(r: DamperRecord) -> float | None:
     """Frequency [Hz] of a record without metadata when its displacement is periodic (three or more cycles
     whose lengths agree within 5%), else None."""
-    from sysid.identification.metrics import cycle_bounds
+    from sysid.identification.scores import cycle_bounds
 
     b = cycle_bounds(r.x)
     if b.size < 4:
@@ -385,7 +385,7 @@ class BoucWenFitter(BaseEstimator):
         self.fit_seconds_ = time.perf_counter() - t0
         val = None
         if validation:
-            from sysid.identification.metrics import aggregate
+            from sysid.identification.scores import aggregate
 
             val = aggregate([row for row in evaluate(self.predict, validation) if "skipped" not in row])
         self.result_ = BoucWenResult.from_fits(self, validation=val)
@@ -797,7 +797,7 @@ def evaluate(predict: Callable[[DamperRecord], np.ndarray], records: Sequence[Da
     Records the function cannot predict (it raises :class:`DataError`) get a row with ``skipped``.
     With ``keep`` each row holds the prediction under ``'fhat'``.
     """
-    from sysid.identification.metrics import record_metrics
+    from sysid.identification.scores import record_metrics
 
     rows = []
     for r in records:

@@ -4,8 +4,8 @@ The estimators that train the networks (``LMMLPRegressor``, ``NARXRegressor``) a
 """
 
 from sysid.models.bouc_wen import ClassicBoucWen, DamperResponse, SpencerBoucWen, simulate_batch
+from sysid.models.lagged import lagged_matrix
 from sysid.models.mlp import NumpyMLP
-from sysid.models.narx import lagged_matrix
 
 __all__ = [
     "ClassicBoucWen",

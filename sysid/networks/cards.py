@@ -179,7 +179,7 @@ def _scored(case: dict[str, Any]) -> str:
 
 def reference_closed_loop_md(v: dict[str, Any]) -> str:
     """The reference card's "Closed loop" section, with its verdict."""
-    from sysid.control.metrics import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
+    from sysid.control.response import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 
     rows = [(c["excitation"], 1e3 * c["x5"], 1e3 * c["x5_ideal_law"], c["ratio"], c["law_deviation"],
              "-" if c["spread"] is None else c["spread"], _scored(c)) for c in v["cases"]]

@@ -39,7 +39,7 @@ SPACES: dict[str, dict[str, Any]] = {
     "inverse_closed_loop": {"lags": {"type": "int", "low": 1, "high": 6},
                             "lag_step": {"type": "categorical", "choices": [1, 2, 5]},
                             "force_history": {"type": "categorical", "choices": ["desired", "measured"]}, **_NET},
-    # generic NARX (sysid.search.narx): input lags 0..max_lag, output (feedback) lags 1..output_lags
+    # generic NARX (sysid.search.narx_setup): input lags 0..max_lag, output (feedback) lags 1..output_lags
     "narx": {"max_lag": {"type": "int", "low": 1, "high": 6},
              "lag_step": {"type": "categorical", "choices": [1, 2, 4]},
              "output_lags": {"type": "int", "low": 1, "high": 6}, **_NET},

@@ -1,10 +1,10 @@
 """The NARX estimator: lagged regressors into an LM-trained MLP, with one-step and free-run prediction.
 
-:class:`NARXRegressor` builds the regressor rows of :mod:`sysid.models.narx` (lags, transforms, record
+:class:`NARXRegressor` builds the regressor rows of :mod:`sysid.models.lagged` (lags, transforms, record
 boundaries) and fits a network to them with the machinery of :class:`~sysid.train.LMMLPRegressor`.
 
 Training is series-parallel (measured output lags, an ordinary regression on
-:func:`~sysid.models.narx.lagged_matrix`); with ``loss="simulation"`` (alias ``"free-run"``) a model with
+:func:`~sysid.models.lagged.lagged_matrix`); with ``loss="simulation"`` (alias ``"free-run"``) a model with
 output feedback is then fine-tuned on its free-run error: the output-error recipe of this module
 (``NARXRegressor._fit_simulation``: the series-parallel stage, the feedback columns of the regressors, the
 validation records cut in time) around the windowed simulation-error trainer of :mod:`sysid.train.simulation`,
@@ -37,8 +37,7 @@ from sklearn.utils.validation import check_is_fitted
 from sysid._errors import DataError
 from sysid.models.activations import TABLE as _ACT_TABLE
 from sysid.models.activations import canonical as _canonical_act
-from sysid.models.mlp import NumpyMLP
-from sysid.models.narx import (
+from sysid.models.lagged import (
     RegressorSpec,
     _as_records,
     _build_phi,
@@ -46,6 +45,7 @@ from sysid.models.narx import (
     _record_signals,
     regressor_specs,
 )
+from sysid.models.mlp import NumpyMLP
 from sysid.train.mlp import _LMNetMixin
 from sysid.train.options import LMOptions
 from sysid.train.result import LMState

@@ -178,7 +178,7 @@ def train_narx(out: str | Path, train: Sequence[dict], val: Sequence[dict], test
         grey box, ``valid`` for scored samples). ``val`` and ``test`` are only scored (and compared);
         early stopping uses the training records (``early_stop``).
     inputs, output, lags, transforms, lag_step, clip, units, seed, stride, loss, window, simulation_lm
-        As in :class:`sysid.models.narx.NARXRegressor` (``stride`` = ``sample_stride``).
+        As in :class:`sysid.models.lagged.NARXRegressor` (``stride`` = ``sample_stride``).
     net : dict, optional
         Further estimator keywords: ``hidden``, ``activation``, ``normalize``, ``device``, ``callback``,
         ``lm`` (an :class:`sysid.train.LMOptions` of the series-parallel stage).

@@ -5,7 +5,7 @@ is scored by the free-run (simulation) NRMSE of its predictions on the search-va
 NARX model with output feedback is used. ``no_feedback=True`` searches input-only models (NFIR: no output lags;
 one-step and free-run predictions are then the same). The trials are trained series-parallel (``trial_loss``,
 cheap); the best trial is retrained with ``final_loss`` (default: output-error fine-tuning when the model has
-feedback) by the same recipe as ``python -m sysid.fit narx`` (:func:`sysid.networks.narx.train_narx`).
+feedback) by the same recipe as ``python -m sysid.fit narx`` (:func:`sysid.networks.series.train_narx`).
 
 Pruning (median by default) compares the trainer's early-stopping loss, the one-step validation MSE, between
 trials; it is a proxy of the free-run score, so use ``--pruner none`` when trials that predict well one step
@@ -63,7 +63,7 @@ def narx_setup(train: Sequence[dict], val: Sequence[dict], test: Sequence[dict] 
     final_loss : str, optional
         How the best trial is retrained: default ``"simulation"`` with feedback, ``"one-step"`` without.
     window, sim_epochs, patience, tol, stride, transforms, clip, grey_box
-        As for ``python -m sysid.fit narx`` (:func:`sysid.networks.narx.train_narx`).
+        As for ``python -m sysid.fit narx`` (:func:`sysid.networks.series.train_narx`).
 
     Returns
     -------
@@ -71,7 +71,7 @@ def narx_setup(train: Sequence[dict], val: Sequence[dict], test: Sequence[dict] 
         ``fit(params, *, callback, epochs, seed)``, ``score(model)`` (free-run NRMSE, mean over the
         validation records, lower is better), and ``write_best(params, info, out, *, seed, lm)``.
     """
-    from sysid.networks.narx import _metrics, _predict, _strip, train_narx
+    from sysid.networks.series import _metrics, _predict, _strip, train_narx
     from sysid.search.setups import SearchSetup
     from sysid.train import LMOptions, NARXRegressor
     from sysid.train.simulation import SIMULATION_LM
