@@ -51,6 +51,7 @@ from sysid.control.simulate import (
 )
 from sysid.control.structure import LockedModes, ModalResponse, ShearFrame, StateSpace, reference_frame
 
+# __all__ re-exports the submodules' public names (the same lists as their own __all__; duplicates)
 __all__ = [
     "H_FNS",
     "NNMRC",

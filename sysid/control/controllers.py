@@ -86,35 +86,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from sysid._errors import DataError
-from sysid.control.kernel_layout import (
-    AMP_ENERGY,
-    AMP_PEAK,
-    LAW_ABS_VISCOUS,
-    LAW_FNS,
-    LAW_LQR,
-    LAW_MHF,
-    LAW_NONE,
-    LAW_REFNN,
-    LAW_VISCOUS,
-    P_AMP,
-    P_C,
-    P_G,
-    P_I,
-    P_IMAX,
-    P_IMIN,
-    P_LAGC,
-    P_LAW,
-    P_LEN,
-    P_OMEGA,
-    P_REAL,
-    REAL_FORCE_CONT,
-    REAL_FORCE_ZOH,
-    REAL_MR_CLIPPED,
-    REAL_MR_CONST,
-    REAL_MR_EXACT,
-    REAL_MR_NN,
-    REAL_MR_SIGN,
-)
+from sysid.control import kernel_layout as KL
 from sysid.control.policy import MLPPolicy, policy_force_history
 from sysid.control.structure import ShearFrame
 
@@ -140,7 +112,7 @@ __all__ = [
 ]
 
 AmplitudeMode = Literal["peak", "energy"]
-_AMP = {"peak": AMP_PEAK, "energy": AMP_ENERGY}
+_AMP = {"peak": KL.AMP_PEAK, "energy": KL.AMP_ENERGY}
 
 
 def _positive(name: str, v: float, unit: str) -> float:
@@ -189,8 +161,8 @@ _FIELD_CHECKS = {
     "inverse_policy": lambda ctl, name, v: _require_policy(ctl.name, name, v),
     "reference_policy": lambda ctl, name, v: _require_policy(ctl.name, name, v),
 }
-_FIELD_SLOTS = {"c": P_C, "g": P_G, "current": P_I, "amplitude": P_AMP, "omega": P_OMEGA, "i_max": P_IMAX,
-                "lag_compensation": P_LAGC}
+_FIELD_SLOTS = {"c": KL.P_C, "g": KL.P_G, "current": KL.P_I, "amplitude": KL.P_AMP, "omega": KL.P_OMEGA,
+                "i_max": KL.P_IMAX, "lag_compensation": KL.P_LAGC}
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -202,21 +174,21 @@ class Controller:
     """
 
     name: str = "controller"
-    law: ClassVar[int] = LAW_NONE
-    realisation: ClassVar[int] = REAL_MR_CONST
+    law: ClassVar[int] = KL.LAW_NONE
+    realisation: ClassVar[int] = KL.REAL_MR_CONST
     description: ClassVar[str] = "{name}"  # :meth:`describe`'s template
 
     @property
     def uses_damper(self) -> bool:
         """Whether the MR damper (the Bouc-Wen model) produces the force."""
-        return self.realisation >= REAL_MR_CONST
+        return self.realisation >= KL.REAL_MR_CONST
 
     @property
     def reads_sensors(self) -> bool:
         """Whether the command depends on a measurement (False: a constant command or a passive device)."""
-        if self.realisation == REAL_FORCE_CONT:
+        if self.realisation == KL.REAL_FORCE_CONT:
             return False
-        return not (self.law == LAW_NONE and self.realisation in (REAL_MR_CONST, REAL_FORCE_ZOH))
+        return not (self.law == KL.LAW_NONE and self.realisation in (KL.REAL_MR_CONST, KL.REAL_FORCE_ZOH))
 
     @property
     def inverse(self) -> MLPPolicy | None:
@@ -244,22 +216,22 @@ class Controller:
             When the controller's own current or limit lies outside the command range.
         """
         lo, hi = (float(c) for c in command_range)
-        p = np.zeros(P_LEN)
-        p[P_LAW] = self.law
-        p[P_REAL] = self.realisation
-        p[P_IMIN] = lo
-        p[P_IMAX] = hi
-        p[P_OMEGA] = omega1
+        p = np.zeros(KL.P_LEN)
+        p[KL.P_LAW] = self.law
+        p[KL.P_REAL] = self.realisation
+        p[KL.P_IMIN] = lo
+        p[KL.P_IMAX] = hi
+        p[KL.P_OMEGA] = omega1
         self._fill(p)
         tol = 1e-9 * max(abs(hi), 1.0)
-        if self.uses_damper and not lo < p[P_IMAX] <= hi + tol:
+        if self.uses_damper and not lo < p[KL.P_IMAX] <= hi + tol:
             raise DataError(
-                f"{self.name}: i_max = {p[P_IMAX]:g} lies outside the plant's command range [{lo:g}, {hi:g}] (the "
+                f"{self.name}: i_max = {p[KL.P_IMAX]:g} lies outside the plant's command range [{lo:g}, {hi:g}] (the "
                 f"range its model was identified on); leave i_max unset (the top of the range) or lower it"
             )
-        if self.realisation == REAL_MR_CONST and not lo - tol <= p[P_I] <= hi + tol:
+        if self.realisation == KL.REAL_MR_CONST and not lo - tol <= p[KL.P_I] <= hi + tol:
             raise DataError(
-                f"{self.name}: constant command {p[P_I]:g} lies outside the plant's command range [{lo:g}, "
+                f"{self.name}: constant command {p[KL.P_I]:g} lies outside the plant's command range [{lo:g}, "
                 f"{hi:g}] (the range its model was identified on); choose a level inside it"
             )
         return p
@@ -308,8 +280,8 @@ class NoDamper(Controller):
     """No damper force at all: the bare frame (for free-vibration checks and reference runs)."""
 
     name: str = "no_damper"
-    law: ClassVar[int] = LAW_NONE
-    realisation: ClassVar[int] = REAL_FORCE_ZOH
+    law: ClassVar[int] = KL.LAW_NONE
+    realisation: ClassVar[int] = KL.REAL_FORCE_ZOH
     description: ClassVar[str] = "no damper"
 
 
@@ -322,7 +294,7 @@ class _ViscousLaw(Controller):
     """``f_des = c xdot``; ``c`` [N s/m]."""
 
     c: float = 445.0
-    law: ClassVar[int] = LAW_VISCOUS
+    law: ClassVar[int] = KL.LAW_VISCOUS
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -332,7 +304,7 @@ class _FNSLaw(Controller):
     g: float = 4425.0
     amplitude: AmplitudeMode = "energy"
     omega: float | None = None
-    law: ClassVar[int] = LAW_FNS
+    law: ClassVar[int] = KL.LAW_FNS
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -341,7 +313,7 @@ class _ReferenceLaw(Controller):
 
     g: float = 4425.0
     reference_policy: MLPPolicy | None = None
-    law: ClassVar[int] = LAW_REFNN
+    law: ClassVar[int] = KL.LAW_REFNN
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -350,7 +322,7 @@ class _InverseNN(Controller):
 
     inverse_policy: MLPPolicy | None = None
     i_max: float | None = None
-    realisation: ClassVar[int] = REAL_MR_NN
+    realisation: ClassVar[int] = KL.REAL_MR_NN
 
     def _notes(self) -> dict[str, str]:
         """``history``: a remark when the network's past force lags read the measured force."""
@@ -365,7 +337,7 @@ class _ExactInverse(Controller):
 
     i_max: float | None = None
     lag_compensation: bool = False
-    realisation: ClassVar[int] = REAL_MR_EXACT
+    realisation: ClassVar[int] = KL.REAL_MR_EXACT
 
     def _notes(self) -> dict[str, str]:
         """``lag``: a remark when the current filter is inverted too."""
@@ -377,7 +349,7 @@ class PassiveViscous(_ViscousLaw):
     """Ideal passive viscous damper ``f = c xdot`` [N s/m], acting continuously."""
 
     name: str = "passive_viscous"
-    realisation: ClassVar[int] = REAL_FORCE_CONT
+    realisation: ClassVar[int] = KL.REAL_FORCE_CONT
     description: ClassVar[str] = "ideal viscous f = c xdot, c = {c:.1f} N s/m"
 
 
@@ -387,7 +359,7 @@ class ConstantCurrent(Controller):
 
     current: float = 0.0
     name: str = "passive_off"
-    realisation: ClassVar[int] = REAL_MR_CONST
+    realisation: ClassVar[int] = KL.REAL_MR_CONST
     description: ClassVar[str] = "MR damper at constant {current:.3g} {unit}"
 
 
@@ -438,7 +410,7 @@ class IdealFNS(_FNSLaw):
     """
 
     name: str = "ideal_fns"
-    realisation: ClassVar[int] = REAL_FORCE_ZOH
+    realisation: ClassVar[int] = KL.REAL_FORCE_ZOH
     description: ClassVar[str] = "ideal F+NS force, g = {g:.0f} N/m, Ahat: {amplitude}"
 
 
@@ -483,7 +455,7 @@ class _StateFeedback(Controller):
     gain: np.ndarray = field(default_factory=lambda: np.zeros(10))
     i_max: float | None = None
     i_min: float | None = None
-    law: ClassVar[int] = LAW_LQR
+    law: ClassVar[int] = KL.LAW_LQR
 
     def __post_init__(self) -> None:
         g = np.asarray(self.gain, dtype=float).ravel()
@@ -499,11 +471,11 @@ class _StateFeedback(Controller):
     def _fill(self, p):
         super()._fill(p)
         if self.i_min is not None:
-            lo, hi = p[P_IMIN], p[P_IMAX]
+            lo, hi = p[KL.P_IMIN], p[KL.P_IMAX]
             if not lo - 1e-9 * max(abs(lo), 1.0) <= self.i_min < hi:
                 raise DataError(f"{self.name}: i_min = {self.i_min:g} lies outside the plant's command range "
                                 f"[{lo:g}, {hi:g}] (below i_max); leave it unset (the bottom of the range)")
-            p[P_IMIN] = self.i_min
+            p[KL.P_IMIN] = self.i_min
 
     def state_gain(self, n_floors: int) -> np.ndarray:
         if self.gain.size != 2 * n_floors:
@@ -544,7 +516,7 @@ class ClippedOptimal(_StateFeedback):
 
     r: float | None = None
     name: str = "clipped_optimal"
-    realisation: ClassVar[int] = REAL_MR_CLIPPED
+    realisation: ClassVar[int] = KL.REAL_MR_CLIPPED
 
     @classmethod
     def lqr(cls, frame: ShearFrame, r: float, *, weight: Literal["energy", "top"] = "energy",
@@ -603,7 +575,7 @@ class HeavisideFNS(_FNSLaw):
 
     i_max: float | None = None
     name: str = "heaviside_fns"
-    realisation: ClassVar[int] = REAL_MR_CLIPPED
+    realisation: ClassVar[int] = KL.REAL_MR_CLIPPED
     description: ClassVar[str] = "MR on/off (Heaviside) tracking F+NS, g = {g:.0f} N/m, Ahat: {amplitude}"
 
 
@@ -618,7 +590,7 @@ class _SignSwitch(Controller):
     the off level (the bottom of the range)."""
 
     i_max: float | None = None
-    realisation: ClassVar[int] = REAL_MR_SIGN
+    realisation: ClassVar[int] = KL.REAL_MR_SIGN
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -644,7 +616,7 @@ class LyapunovControl(_StateFeedback):
 
     weight: str | None = None
     name: str = "lyapunov"
-    realisation: ClassVar[int] = REAL_MR_SIGN
+    realisation: ClassVar[int] = KL.REAL_MR_SIGN
 
     @classmethod
     def design(cls, frame: ShearFrame, *, i_max: float | None = None, i_min: float | None = None,
@@ -717,7 +689,7 @@ class DecentralisedBangBang(_ViscousLaw, _SignSwitch):
     """
 
     name: str = "decentralised_bang_bang"
-    law: ClassVar[int] = LAW_ABS_VISCOUS
+    law: ClassVar[int] = KL.LAW_ABS_VISCOUS
     description: ClassVar[str] = ("MR on/off on the damper's absolute velocity: H(f (xdot_d + w^T 1 xdot_g)) "
                                   "(c = {c:.1f} N s/m scale only)")
 
@@ -738,6 +710,6 @@ class ModulatedHomogeneousFriction(Controller):
     g: float = 4425.0
     i_max: float | None = None
     name: str = "modulated_friction"
-    law: ClassVar[int] = LAW_MHF
-    realisation: ClassVar[int] = REAL_MR_CLIPPED
+    law: ClassVar[int] = KL.LAW_MHF
+    realisation: ClassVar[int] = KL.REAL_MR_CLIPPED
     description: ClassVar[str] = "MR on/off (Heaviside) tracking modulated homogeneous friction, g = {g:.0f} N/m"

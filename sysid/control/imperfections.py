@@ -38,6 +38,8 @@ MAX_DELAY = 10_000
 _SEED_LIMIT = 2**53  # the seed travels as a float64 in the kernel's imperfection row
 
 
+# a validation helper and a frozen dataclass with its numpydoc header: the same boilerplate as
+# control/policy.py (duplicates), different fields
 def _std(name: str, v: float, unit: str) -> float:
     v = float(v)
     if not (math.isfinite(v) and v >= 0):

@@ -55,22 +55,8 @@ import numpy as np
 
 from sysid._errors import DataError
 from sysid._io import write_text
+from sysid.control import kernel_layout as KL
 from sysid.control.kernel import PackedPolicy
-from sysid.control.kernel_layout import (
-    CH_F,
-    CH_FMEAS,
-    CH_V,
-    CH_X,
-    M_ACT,
-    M_HI,
-    M_LEN,
-    M_LO,
-    M_OUT_ACT,
-    M_YSCALE_INV,
-    M_YSHIFT,
-    TR_NONE,
-    TRANSFORMS,
-)
 from sysid.models.activations import CODES, act_np
 
 __all__ = [
@@ -91,13 +77,13 @@ POLICY_FILE = "policy.json"
 FORCE_HISTORIES = ("desired", "measured")
 
 _ALIASES: dict[str, int] = {
-    "x": CH_X, "disp": CH_X, "displacement": CH_X,
-    "v": CH_V, "xdot": CH_V, "xd": CH_V, "vel": CH_V, "velocity": CH_V,
-    "f": CH_F, "force": CH_F, "f_des": CH_F, "fdes": CH_F,
-    "f_meas": CH_FMEAS, "f_measured": CH_FMEAS,
+    "x": KL.CH_X, "disp": KL.CH_X, "displacement": KL.CH_X,
+    "v": KL.CH_V, "xdot": KL.CH_V, "xd": KL.CH_V, "vel": KL.CH_V, "velocity": KL.CH_V,
+    "f": KL.CH_F, "force": KL.CH_F, "f_des": KL.CH_F, "fdes": KL.CH_F,
+    "f_meas": KL.CH_FMEAS, "f_measured": KL.CH_FMEAS,
 }
-#: every name of the desired (CH_F) or measured (CH_FMEAS) damper force
-_FORCE_SIGNALS = frozenset(k for k, c in _ALIASES.items() if c in (CH_F, CH_FMEAS))
+#: every name of the desired (KL.CH_F) or measured (KL.CH_FMEAS) damper force
+_FORCE_SIGNALS = frozenset(k for k, c in _ALIASES.items() if c in (KL.CH_F, KL.CH_FMEAS))
 
 
 def _as_float_vector(name: str, value, n: int | None = None) -> np.ndarray:
@@ -222,9 +208,9 @@ class MLPPolicy:
                     raise DataError(f"{self.name}: feature {f!r} must be Feature(signal, shift, transform)") from None
                 f = Feature(str(sig), int(shift), tr)
             tr = None if f.transform is None else str(f.transform).lower()
-            if tr not in TRANSFORMS:
+            if tr not in KL.TRANSFORMS:
                 raise DataError(f"{self.name}: transform of '{f.signal}' is {tr!r}; use 'abs', 'sgn' or None")
-            tr = None if TRANSFORMS[tr] == TR_NONE else tr
+            tr = None if KL.TRANSFORMS[tr] == KL.TR_NONE else tr
             if f.shift < 0:
                 raise DataError(f"{self.name}: feature '{f.signal}' has a negative shift {f.shift}")
             if f.signal == self.output:
@@ -469,14 +455,15 @@ class MLPPolicy:
         for j, f in enumerate(self.features):
             chan[j] = self_channel if f.signal == self.output else _ALIASES[f.signal]
             delay[j] = f.shift * r
-            tabs[j] = TRANSFORMS[f.transform]
+            tabs[j] = KL.TRANSFORMS[f.transform]
         sizes = [nf] + [W.shape[0] for W, _ in self.layers]
         wflat = np.concatenate([W.ravel() for W, _ in self.layers])
         bflat = np.concatenate([b for _, b in self.layers])
         lo, hi = self.clip if self.clip is not None else (-math.inf, math.inf)
-        misc = np.zeros(M_LEN)
-        misc[M_ACT], misc[M_OUT_ACT] = CODES[self.activation], CODES[self.output_activation]
-        misc[M_YSCALE_INV], misc[M_YSHIFT], misc[M_LO], misc[M_HI] = 1.0 / self.y_scale, self.y_shift, lo, hi
+        misc = np.zeros(KL.M_LEN)
+        misc[KL.M_ACT], misc[KL.M_OUT_ACT] = CODES[self.activation], CODES[self.output_activation]
+        misc[KL.M_YSCALE_INV], misc[KL.M_YSHIFT] = 1.0 / self.y_scale, self.y_shift
+        misc[KL.M_LO], misc[KL.M_HI] = lo, hi
         # kernel form: z = val * scale - shift
         return PackedPolicy(np.array(sizes, dtype=np.int64), wflat, bflat, chan, delay, tabs,
                             self.x_scale.copy(), self.x_shift * self.x_scale, misc)
@@ -620,6 +607,6 @@ def with_force_history(policy: MLPPolicy, history: str) -> MLPPolicy:
 def policy_force_history(policy: MLPPolicy) -> str | None:
     """What an inverse policy's past force lags read: ``"measured"``, ``"desired"``, or None (no past force lag)."""
     past = {_ALIASES.get(f.signal) for f in policy.features if f.shift >= 1 and f.signal in _FORCE_SIGNALS}
-    if CH_FMEAS in past:
+    if KL.CH_FMEAS in past:
         return "measured"
-    return "desired" if CH_F in past else None
+    return "desired" if KL.CH_F in past else None

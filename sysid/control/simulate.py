@@ -60,71 +60,11 @@ import numba as nb
 import numpy as np
 
 from sysid._errors import DataError
+from sysid.control import kernel_layout as KL
 from sysid.control.controllers import Controller
 from sysid.control.excitation import Excitation, Harmonic, SampledExcitation
 from sysid.control.imperfections import Imperfections
 from sysid.control.kernel import PackedPolicy, control_step, run_batch
-from sysid.control.kernel_layout import (
-    CH_SELF_INV,
-    CH_SELF_REF,
-    CS_FDES,
-    CS_FMEAS,
-    CS_FZ,
-    CS_I,
-    CS_LEN,
-    CS_VG,
-    DM_SPENCER,
-    EXC_HARMONIC,
-    EXC_SAMPLED,
-    N_CHANNELS,
-    N_DAMPER_STATES,
-    N_MS_FIXED,
-    N_REC_EXTRA,
-    N_STATS,
-    P_C,
-    P_REAL,
-    R_AG,
-    R_F,
-    R_FDES,
-    R_I,
-    R_U,
-    R_VD,
-    R_XD,
-    R_Y,
-    R_Z,
-    REAL_FORCE_CONT,
-    REAL_FORCE_ZOH,
-    REAL_MR_CONST,
-    S_ENERGY,
-    S_ERR2,
-    S_F2,
-    S_FD2,
-    S_FMAX,
-    S_I,
-    S_I2,
-    S_IMAX,
-    S_LAG2,
-    S_N,
-    S_NFLOOR,
-    S_NFNEG,
-    S_NNONDISS,
-    S_NSAT,
-    S_NZERO,
-    S_U,
-    S_VDMAX,
-    S_XDMAX,
-    SX_D,
-    SX_U,
-    SX_Y,
-    SX_Z,
-    W_LEN,
-    X_AMP,
-    X_KIND,
-    X_LEN,
-    X_OMEGA,
-    X_PHASE,
-    X_ROW,
-)
 from sysid.control.plant import Plant, as_plant
 from sysid.control.policy import MLPPolicy
 from sysid.control.structure import ShearFrame, reference_frame
@@ -445,8 +385,8 @@ class ClosedLoop:
         n = self.frame.n
         dt = self.dt
         c0 = scs[0].controller
-        inv = self._pack_policy(inverse, CH_SELF_INV)
-        ref = self._pack_policy(reference, CH_SELF_REF)
+        inv = self._pack_policy(inverse, KL.CH_SELF_INV)
+        ref = self._pack_policy(reference, KL.CH_SELF_REF)
         H = max(inv.max_delay, ref.max_delay) + 1
         wmax = int(max(inv.sizes.max(), ref.sizes.max()))
         B = len(scs)
@@ -454,10 +394,10 @@ class ClosedLoop:
         P = np.empty((B, len(c0.param_row(self.omega1, rng))))
         KG = np.zeros((B, 2 * n))
         S0 = np.zeros((B, 2 * n))
-        EXC = np.zeros((B, X_LEN))
-        WIN = np.zeros((B, W_LEN))
+        EXC = np.zeros((B, KL.X_LEN))
+        WIN = np.zeros((B, KL.W_LEN))
         DP = np.empty((B, self._dpar.size))
-        NSD = np.zeros((B, N_MS_FIXED + 2 * n))
+        NSD = np.zeros((B, KL.N_MS_FIXED + 2 * n))
         IMP = Imperfections().row()[None, :].repeat(B, axis=0)
         n_steps = np.empty(B, dtype=np.int64)
         tables = []
@@ -486,15 +426,15 @@ class ClosedLoop:
                 S0[b] = s0
             ex = sc.excitation
             if isinstance(ex, Harmonic):
-                EXC[b, X_KIND], EXC[b, X_AMP], EXC[b, X_OMEGA], EXC[b, X_PHASE] = (
-                    EXC_HARMONIC, ex.amplitude, ex.omega, ex.phase)
+                EXC[b, KL.X_KIND], EXC[b, KL.X_AMP], EXC[b, KL.X_OMEGA], EXC[b, KL.X_PHASE] = (
+                    KL.EXC_HARMONIC, ex.amplitude, ex.omega, ex.phase)
             elif isinstance(ex, SampledExcitation):
                 if abs(ex.dt - dt) > 1e-9 * dt:
                     raise DataError(
                         f"{ex.name}: sampled at dt = {ex.dt:g} s but the controller interval is {dt:g} s; "
                         f"generate the record at the controller rate"
                     )
-                EXC[b, X_KIND], EXC[b, X_ROW] = EXC_SAMPLED, float(len(tables))
+                EXC[b, KL.X_KIND], EXC[b, KL.X_ROW] = KL.EXC_SAMPLED, float(len(tables))
                 tables.append(ex.ag)
             else:
                 raise DataError(f"unsupported excitation {type(ex).__name__}; use Harmonic or SampledExcitation")
@@ -518,19 +458,19 @@ class ClosedLoop:
         nrec = max((int(n_steps[b]) // dec + 1 for b in rec_sc), default=1)
         for r, b in enumerate(rec_sc):
             rec_idx[b] = r
-        rec = np.zeros((max(len(rec_sc), 1), 2 * n + N_REC_EXTRA, nrec))
+        rec = np.zeros((max(len(rec_sc), 1), 2 * n + KL.N_REC_EXTRA, nrec))
         peaks = np.zeros((B, 2 * n, ncyc))
         sq = np.zeros((B, 2 * n))
         mx = np.zeros((B, 2 * n))
-        stats = np.zeros((B, N_STATS))
-        MSQ = np.zeros((B, N_MS_FIXED + 2 * n))
+        stats = np.zeros((B, KL.N_STATS))
+        MSQ = np.zeros((B, KL.N_MS_FIXED + 2 * n))
         run_batch(n_steps, dt, self.n_sub, self.rk_h, n, P, KG, S0, self._A, self._Bf, self._Bg, self._w,
                   self.plant.kind, self._dpar, DP, NSD, IMP, self._rp, self._ci, self._cv,
                   inv.astuple(), ref.astuple(), H, wmax, EXC, table, WIN, peaks, sq, mx, stats, MSQ, rec, rec_idx, dec)
         results = []
         for b, sc in enumerate(scs):
             st = stats[b]
-            cnt = max(st[S_N], 1.0)
+            cnt = max(st[KL.S_N], 1.0)
             if sc.period > 0:
                 t0, t1 = sc.window
                 nfull = int(math.floor((t1 - t0) / sc.period + 1e-6))
@@ -545,10 +485,10 @@ class ClosedLoop:
                 m = 2 * n
                 resp = ClosedLoopResponse(
                     time=np.arange(N) * dt * dec, x=r[:n].T.copy(), a=r[n:m].T.copy(),
-                    damper_x=r[m + R_XD].copy(), damper_v=r[m + R_VD].copy(), force=r[m + R_F].copy(),
-                    force_des=r[m + R_FDES].copy(), current=r[m + R_I].copy(), u=r[m + R_U].copy(),
-                    z=r[m + R_Z].copy(), ag=r[m + R_AG].copy(),
-                    y=r[m + R_Y].copy() if self.plant.kind == DM_SPENCER else None,
+                    damper_x=r[m + KL.R_XD].copy(), damper_v=r[m + KL.R_VD].copy(), force=r[m + KL.R_F].copy(),
+                    force_des=r[m + KL.R_FDES].copy(), current=r[m + KL.R_I].copy(), u=r[m + KL.R_U].copy(),
+                    z=r[m + KL.R_Z].copy(), ag=r[m + KL.R_AG].copy(),
+                    y=r[m + KL.R_Y].copy() if self.plant.kind == KL.DM_SPENCER else None,
                 )
             results.append(ScenarioResult(
                 scenario=sc, peaks=pk, rms=np.sqrt(sq[b] / cnt), maxabs=mx[b].copy(),
@@ -559,32 +499,32 @@ class ClosedLoop:
 
 
 def _stats_dict(st: np.ndarray, ctl: Controller, dt: float) -> dict:
-    cnt = max(st[S_N], 1.0)
-    fd_rms = math.sqrt(st[S_FD2] / cnt)
+    cnt = max(st[KL.S_N], 1.0)
+    fd_rms = math.sqrt(st[KL.S_FD2] / cnt)
     d = {
-        "samples": int(st[S_N]),
-        "force_rms": math.sqrt(st[S_F2] / cnt),
-        "force_max": float(st[S_FMAX]),
+        "samples": int(st[KL.S_N]),
+        "force_rms": math.sqrt(st[KL.S_F2] / cnt),
+        "force_max": float(st[KL.S_FMAX]),
         "force_des_rms": fd_rms,
-        "tracking_error_rms": math.sqrt(st[S_ERR2] / cnt),
-        "tracking_error_rel": math.sqrt(st[S_ERR2] / st[S_FD2]) if st[S_FD2] > 0 else None,
-        "energy_dissipated": float(st[S_ENERGY]),
-        "power_mean": float(st[S_ENERGY]) / (cnt * dt),
-        "stroke_max": float(st[S_XDMAX]),
-        "velocity_max": float(st[S_VDMAX]),
-        "frac_force_nondissipative": st[S_NFNEG] / cnt,
-        "frac_fdes_nondissipative": st[S_NNONDISS] / cnt,
+        "tracking_error_rms": math.sqrt(st[KL.S_ERR2] / cnt),
+        "tracking_error_rel": math.sqrt(st[KL.S_ERR2] / st[KL.S_FD2]) if st[KL.S_FD2] > 0 else None,
+        "energy_dissipated": float(st[KL.S_ENERGY]),
+        "power_mean": float(st[KL.S_ENERGY]) / (cnt * dt),
+        "stroke_max": float(st[KL.S_XDMAX]),
+        "velocity_max": float(st[KL.S_VDMAX]),
+        "frac_force_nondissipative": st[KL.S_NFNEG] / cnt,
+        "frac_fdes_nondissipative": st[KL.S_NNONDISS] / cnt,
     }
     if ctl.uses_damper:
         d.update({
-            "current_mean": st[S_I] / cnt,
-            "current_rms": math.sqrt(st[S_I2] / cnt),
-            "current_max": float(st[S_IMAX]),
-            "u_mean": st[S_U] / cnt,
-            "frac_saturated": st[S_NSAT] / cnt,
-            "frac_zero_current": st[S_NZERO] / cnt,
-            "frac_below_0A_force": st[S_NFLOOR] / cnt,
-            "current_lag_rms": math.sqrt(st[S_LAG2] / cnt),
+            "current_mean": st[KL.S_I] / cnt,
+            "current_rms": math.sqrt(st[KL.S_I2] / cnt),
+            "current_max": float(st[KL.S_IMAX]),
+            "u_mean": st[KL.S_U] / cnt,
+            "frac_saturated": st[KL.S_NSAT] / cnt,
+            "frac_zero_current": st[KL.S_NZERO] / cnt,
+            "frac_below_0A_force": st[KL.S_NFLOOR] / cnt,
+            "current_lag_rms": math.sqrt(st[KL.S_LAG2] / cnt),
         })
     return d
 
@@ -628,28 +568,28 @@ def simulate_solve_ivp(loop: ClosedLoop, controller: Controller, excitation: Exc
     n = loop.frame.n
     dt = loop.dt
     N = int(round(duration / dt))
-    inv = loop._pack_policy(controller.inverse, CH_SELF_INV)
-    ref = loop._pack_policy(controller.reference, CH_SELF_REF)
+    inv = loop._pack_policy(controller.inverse, KL.CH_SELF_INV)
+    ref = loop._pack_policy(controller.reference, KL.CH_SELF_REF)
     H = max(inv.max_delay, ref.max_delay) + 1
     wmax = int(max(inv.sizes.max(), ref.sizes.max()))
     p = controller.param_row(loop.omega1, loop.plant.command_range)
     kg = np.ascontiguousarray(controller.state_gain(n), dtype=float)
-    st = np.zeros(2 * n + N_DAMPER_STATES)
+    st = np.zeros(2 * n + KL.N_DAMPER_STATES)
     if initial is not None:
         st[: 2 * n] = np.asarray(initial, dtype=float).ravel()
-    cs = np.zeros(CS_LEN)
-    hist = np.zeros((N_CHANNELS, H))
+    cs = np.zeros(KL.CS_LEN)
+    hist = np.zeros((KL.N_CHANNELS, H))
     ba, bb = np.zeros(wmax), np.zeros(wmax)
-    meas, cbuf = np.zeros(N_MS_FIXED + 2 * n), np.zeros(1)  # ideal sensors, no delay
-    m_ivp = 2 * n + SX_D  # the frame and the damper states; the ideal driver has no state
+    meas, cbuf = np.zeros(KL.N_MS_FIXED + 2 * n), np.zeros(1)  # ideal sensors, no delay
+    m_ivp = 2 * n + KL.SX_D  # the frame and the damper states; the ideal driver has no state
     A, Bf, Bg, w, dpar = loop._A, loop._Bf, loop._Bg, loop._w, loop._dpar
     dkind = loop.plant.kind
-    spencer = dkind == DM_SPENCER
-    iz, iy, iu = 2 * n + SX_Z, 2 * n + SX_Y, 2 * n + SX_U
+    spencer = dkind == KL.DM_SPENCER
+    iz, iy, iu = 2 * n + KL.SX_Z, 2 * n + KL.SX_Y, 2 * n + KL.SX_U
     if spencer:
         st[iy] = w @ st[:n]
-    real = int(p[P_REAL])
-    is_mr = real >= REAL_MR_CONST
+    real = int(p[KL.P_REAL])
+    is_mr = real >= KL.REAL_MR_CONST
     model = loop.damper
     eta = float(model.eta)
     if isinstance(excitation, Harmonic):
@@ -680,37 +620,37 @@ def simulate_solve_ivp(loop: ClosedLoop, controller: Controller, excitation: Exc
         f = (m.aa + u * (m.ab + u * (m.ac + u * m.ad))) * z + (m.c0a + m.c0b * u) * vdy
         return f, zd(z, vdy, m.gamma, m.beta), 0.0
 
-    out = np.zeros((N + 1, 2 * n + N_REC_EXTRA))
+    out = np.zeros((N + 1, 2 * n + KL.N_REC_EXTRA))
     invt, reft = inv.astuple(), ref.astuple()
     ag_prev = 0.0
     for k in range(N + 1):
         ag = ag_of(k * dt, k)
         if k > 0:  # the ground velocity a controller may read, as the kernel integrates it (trapezoid, from rest)
-            cs[CS_VG] += 0.5 * dt * (ag_prev + ag)
+            cs[KL.CS_VG] += 0.5 * dt * (ag_prev + ag)
         ag_prev = ag
         xd, vd = control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, invt, reft, ba, bb, dpar, meas, False,
                               cbuf, 0)
-        f = cs[CS_FMEAS]
+        f = cs[KL.CS_FMEAS]
         s = st[: 2 * n]
         out[k, :n] = s[:n]
         out[k, n : 2 * n] = A[n:] @ s + Bf[n:] * f + (Bg[n:] + 1.0) * ag
         m = 2 * n
-        out[k, m + R_XD], out[k, m + R_VD], out[k, m + R_F], out[k, m + R_FDES] = xd, vd, f, cs[CS_FDES]
-        out[k, m + R_I] = cs[CS_I] if is_mr else 0.0
-        out[k, m + R_U] = st[iu] if is_mr else 0.0
-        out[k, m + R_Z] = st[iz]
-        out[k, m + R_AG] = ag
-        out[k, m + R_Y] = st[iy]
+        out[k, m + KL.R_XD], out[k, m + KL.R_VD], out[k, m + KL.R_F], out[k, m + KL.R_FDES] = xd, vd, f, cs[KL.CS_FDES]
+        out[k, m + KL.R_I] = cs[KL.CS_I] if is_mr else 0.0
+        out[k, m + KL.R_U] = st[iu] if is_mr else 0.0
+        out[k, m + KL.R_Z] = st[iz]
+        out[k, m + KL.R_AG] = ag
+        out[k, m + KL.R_Y] = st[iy]
         if k == N:
             break
-        i_cmd, fz, c = cs[CS_I], cs[CS_FZ], p[P_C]
+        i_cmd, fz, c = cs[KL.CS_I], cs[KL.CS_FZ], p[KL.P_C]
 
         def rhs(t, y, k=k, i_cmd=i_cmd, fz=fz, c=c):
             vdy = w @ y[n : 2 * n]
             dy = np.zeros_like(y)
-            if real == REAL_FORCE_CONT:
+            if real == KL.REAL_FORCE_CONT:
                 ff = c * vdy
-            elif real == REAL_FORCE_ZOH:
+            elif real == KL.REAL_FORCE_ZOH:
                 ff = fz
             else:
                 ff, dy[iz], dy[iy] = damper(y, w @ y[:n], vdy)
@@ -724,8 +664,8 @@ def simulate_solve_ivp(loop: ClosedLoop, controller: Controller, excitation: Exc
         st[:m_ivp] = sol.y[:, -1]
     m = 2 * n
     return ClosedLoopResponse(
-        time=np.arange(N + 1) * dt, x=out[:, :n].copy(), a=out[:, n:m].copy(), damper_x=out[:, m + R_XD].copy(),
-        damper_v=out[:, m + R_VD].copy(), force=out[:, m + R_F].copy(), force_des=out[:, m + R_FDES].copy(),
-        current=out[:, m + R_I].copy(), u=out[:, m + R_U].copy(), z=out[:, m + R_Z].copy(),
-        ag=out[:, m + R_AG].copy(), y=out[:, m + R_Y].copy() if spencer else None,
+        time=np.arange(N + 1) * dt, x=out[:, :n].copy(), a=out[:, n:m].copy(), damper_x=out[:, m + KL.R_XD].copy(),
+        damper_v=out[:, m + KL.R_VD].copy(), force=out[:, m + KL.R_F].copy(), force_des=out[:, m + KL.R_FDES].copy(),
+        current=out[:, m + KL.R_I].copy(), u=out[:, m + KL.R_U].copy(), z=out[:, m + KL.R_Z].copy(),
+        ag=out[:, m + KL.R_AG].copy(), y=out[:, m + KL.R_Y].copy() if spencer else None,
     )

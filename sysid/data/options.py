@@ -106,6 +106,8 @@ def add_data_options(parser: argparse.ArgumentParser, *, datasets: Sequence[str]
     g.add_argument("--validate", nargs="+", metavar="PATH", help="independent validation records")
     if datasets:
         g.add_argument("--dataset", choices=list(datasets), help="use a bundled dataset's train/validation splits")
+# the argparse declarations below share their call shape with each other and with fit/_narx.py
+# (duplicates): they are different options; the ones that are really shared have one helper each
     g.add_argument("--columns", default=None,
                    help="map record fields to file columns, e.g. x=disp,f=force (t= ignores a time column)")
     g.add_argument("--units", default=None,

@@ -27,18 +27,7 @@ from typing import Any
 import numpy as np
 
 from sysid._errors import DataError, SysidError
-from sysid.control.kernel_layout import (
-    CH_F,
-    CH_FMEAS,
-    CH_SELF_INV,
-    CH_SELF_REF,
-    CH_V,
-    CH_X,
-    M_HI,
-    M_LO,
-    M_YSCALE_INV,
-    M_YSHIFT,
-)
+from sysid.control import kernel_layout as KL
 from sysid.models.activations import ACTIVATIONS, canonical
 
 __all__ = ["ControllerStep", "Feature", "Net", "NetworkStep", "controller_step", "network_step"]
@@ -46,8 +35,9 @@ __all__ = ["ControllerStep", "Feature", "Net", "NetworkStep", "controller_step",
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 # closed-loop kernel history rows (sysid.control.kernel_layout CH_*) -> buffer-row names of the controller
-_CHANNEL_NAMES = {CH_X: "x", CH_V: "v", CH_F: "f_des", CH_FMEAS: "f_meas", CH_SELF_INV: "i_cmd", CH_SELF_REF: "f_ref"}
-_MEASURED = (CH_X, CH_V, CH_FMEAS)  # the controller's inputs, in this order
+_CHANNEL_NAMES = {KL.CH_X: "x", KL.CH_V: "v", KL.CH_F: "f_des", KL.CH_FMEAS: "f_meas", KL.CH_SELF_INV: "i_cmd",
+                  KL.CH_SELF_REF: "f_ref"}
+_MEASURED = (KL.CH_X, KL.CH_V, KL.CH_FMEAS)  # the controller's inputs, in this order
 _UNITS = {"x": "m", "v": "m/s", "f_meas": "N", "f_des": "N", "i_cmd": "A", "f_ref": "m (force / gain)"}
 
 
@@ -310,8 +300,8 @@ def _policy_net(policy: Any, dt: float, self_channel: int, short: str,
         activation=_check_act(policy.name, policy.activation),
         out_activation=_check_act(policy.name, policy.output_activation),
         scale=np.asarray(packed.scale, np.float64).copy(), shift=np.asarray(packed.shift, np.float64).copy(),
-        out_scale=float(misc[M_YSCALE_INV]), out_shift=float(misc[M_YSHIFT]),
-        clip=_clip(float(misc[M_LO]), float(misc[M_HI])),
+        out_scale=float(misc[KL.M_YSCALE_INV]), out_shift=float(misc[KL.M_YSHIFT]),
+        clip=_clip(float(misc[KL.M_LO]), float(misc[KL.M_HI])),
         features=tuple(feats),
     )
 
@@ -348,19 +338,19 @@ def controller_step(reference: Any, inverse: Any, *, gain: float, i_max: float, 
             raise DataError(f"--{what.replace('_', '-')} = {v!r}: must be finite and positive")
     if not (math.isfinite(float(i_min)) and 0 <= float(i_min) < float(i_max)):
         raise DataError(f"command range [{i_min!r}, {i_max!r}] A: need 0 <= i_min < i_max")
-    pr, pi = reference.pack(dt, CH_SELF_REF), inverse.pack(dt, CH_SELF_INV)
+    pr, pi = reference.pack(dt, KL.CH_SELF_REF), inverse.pack(dt, KL.CH_SELF_INV)
     for j, (c, d) in enumerate(zip(pr.chan, pr.delay, strict=True)):
-        if int(c) == CH_F and int(d) == 0:
+        if int(c) == KL.CH_F and int(d) == 0:
             raise DataError(f"reference network feature {j} reads the desired force at lag 0, which the reference "
                             "network itself produces; it cannot be exported (retrain it on x and v)")
     used = sorted({int(c) for c in pr.chan} | {int(c) for c in pi.chan})
     rows_of = {c: k for k, c in enumerate(used)}
-    ref = _policy_net(reference, dt, CH_SELF_REF, "ref", rows_of)
-    inv = _policy_net(inverse, dt, CH_SELF_INV, "inv", rows_of)
+    ref = _policy_net(reference, dt, KL.CH_SELF_REF, "ref", rows_of)
+    inv = _policy_net(inverse, dt, KL.CH_SELF_INV, "inv", rows_of)
     for net in (ref, inv):
         if net.sizes[-1] != 1:
             raise DataError(f"the {net.name} network has {net.sizes[-1]} outputs; a policy has one")
-    inputs = tuple(_CHANNEL_NAMES[c] for c in _MEASURED if c in used or c == CH_V)
+    inputs = tuple(_CHANNEL_NAMES[c] for c in _MEASURED if c in used or c == KL.CH_V)
     m = max(int(pr.delay.max()), int(pi.delay.max()))
     return ControllerStep(name=name, inputs=inputs, rows=tuple(_CHANNEL_NAMES[c] for c in used), depth=max(m, 1),
                           max_delay=m, reference=ref, inverse=inv, gain=float(gain), i_min=float(i_min),

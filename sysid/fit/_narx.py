@@ -45,6 +45,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--output-clip", default=None, metavar="LO:HI",
                    help="bounds of the output (also applied to fed-back predictions); for generic series the "
                         "older spelling --clip LO:HI still works")
+# argparse declarations of the NARX options: the same call shape as fit/_networks.py and
+# data/options.py (duplicates), different options
     p.add_argument("--loss", default="one-step", choices=["one-step", "simulation", "free-run"],
                    help="one-step: series-parallel training only (default); simulation (= free-run): then "
                         "fine-tune on the windowed free-run error, early-stopped on the free-run validation error "

@@ -409,6 +409,8 @@ class ClassicBoucWen(_DamperModel):
     """
 
     aa: float = 4.038
+# kept beside SpencerBoucWen's fields (duplicates): each model declares its parameters as dataclass
+# fields, and their order is the parameter-vector order of its cards and of the kernel
     ab: float = 1.984
     ac: float = 7.901
     ad: float = -0.704

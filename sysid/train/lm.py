@@ -308,6 +308,7 @@ def train_lm(
     X_val: Any = None,
     y_val: Any = None,
     *,
+# the public LM entry points share these keywords by design (duplicates: train/simulation.py)
     options: LMOptions | None = None,
     chunk_size: int | None = None,
     jacobian: JacobianMode = "auto",

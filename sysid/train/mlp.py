@@ -317,6 +317,8 @@ class LMMLPRegressor(_LMNetMixin, RegressorMixin, BaseEstimator):
 
     def __init__(
         self,
+# kept beside NARXRegressor.__init__ (duplicates): scikit-learn reads the hyperparameters from each
+# estimator's own signature (get_params), and forbids **kwargs there, so the shared LM ones are spelled out in both
         hidden: int | Sequence[int] = (10,),
         activation: str = "tanh",
         val_fraction: float = 0.15,

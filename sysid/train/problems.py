@@ -202,6 +202,8 @@ class _ModuleProblem(_Problem):
             delta[k] = 1.0
             if derivs[-1] is not None:
                 delta = delta * derivs[-1]
+# the backward pass of the batch Jacobian; train/simulation.py has the per-sample sensitivity
+# recursion of the output-error loss (duplicates): the same chain-rule loop shape, other operations
             for li in range(L - 1, -1, -1):
                 W, b = wb[li]
                 o0, o1, o2 = self.layer_slices[li]
