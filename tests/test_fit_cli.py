@@ -128,14 +128,20 @@ def test_cli_bad_arguments(files, tmp_path, capsys):
            "not a number")
 
 
-def test_predict_names_a_grey_box_networks_output_as_the_residual(tmp_path):
-    """The committed grey-box NARX card models f - f_bw: predict must not label that residual as the force."""
+def test_predict_gives_a_grey_box_networks_whole_force_at_its_rate(tmp_path):
+    """The committed grey-box NARX card models f - f_bw and carries its Bouc-Wen card: predict returns the whole
+    force at the network's 5 ms rate, and refuses a table at another rate (the lags count samples)."""
     card = Path(__file__).resolve().parents[1] / "reports" / "narx-utfsm_mts"
-    t = np.arange(1500) * 1e-3
-    x = 0.01 * np.sin(2 * np.pi * 2 * t)
-    pd.DataFrame({"t": t, "x": x, "v": np.gradient(x, 1e-3), "i": 0.5, "f": 0.0}).to_csv(tmp_path / "in.csv",
-                                                                                        index=False)
+    for dt, name in ((5e-3, "in.csv"), (1e-3, "fast.csv")):
+        t = np.arange(int(1.5 / dt)) * dt
+        x = 0.01 * np.sin(2 * np.pi * 2 * t)
+        pd.DataFrame({"t": t, "x": x, "v": np.gradient(x, dt), "i": 0.5, "f": 0.0}).to_csv(tmp_path / name,
+                                                                                         index=False)
     assert predict_main(["--model", str(card), "--data", str(tmp_path / "in.csv"), "--out",
                          str(tmp_path / "p.csv")]) == 0
     df = pd.read_csv(tmp_path / "p.csv")
-    assert "f_pred" not in df and np.isfinite(df["f_residual_pred"].iloc[10:]).all()
+    assert "f_residual_pred" not in df and np.isfinite(df["f_pred"].iloc[10:]).all()
+    assert np.abs(df["f_pred"].iloc[10:]).max() > 10.0  # a force of the damper's size, not a small residual
+    assert predict_main(["--model", str(card), "--data", str(tmp_path / "fast.csv"), "--out",
+                         str(tmp_path / "q.csv")]) == 2
+    assert not (tmp_path / "q.csv").exists()

@@ -143,6 +143,81 @@ def read_table(path: str | os.PathLike, fmt: str | None = None) -> tuple[pd.Data
     return df, meta, off
 
 
+def _clip_to_si(path: Path, data: dict[str, np.ndarray], src_units: dict[str, str], clip: Mapping[str, Any],
+                kind: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Clip the fields in the file's units, note their printed resolution, convert them to SI (in place);
+    returns the clip counts and the resolutions [SI]."""
+    clipped: dict[str, Any] = {}
+    quantum: dict[str, np.ndarray] = {}
+    for fld in ("x", "v", "f", "i"):
+        if fld not in data:
+            continue
+        u = src_units.get(fld, SI[kind] if fld == "i" else SI[FIELD_KIND[fld]])
+        fac = factor(fld, u, source=str(path), kind=kind if fld == "i" else None)
+        if fld in clip:
+            data[fld], clipped[fld] = apply_clip(data[fld], clip[fld], u)
+        if fld in SAT_FIELDS:
+            quantum[fld] = print_quantum(data[fld]) * fac
+        data[fld] = data[fld] * fac
+        src_units[fld] = u
+    return clipped, quantum
+
+
+def _saturation(path: Path, data: dict[str, np.ndarray], quantum: dict[str, np.ndarray], n: int,
+                on_saturation: str, off: int, m: dict[str, Any]) -> tuple[list, np.ndarray | None]:
+    """Flat tops of force or displacement (a sensor at its range): refused, masked with a guard band (warned,
+    recorded in ``m``) or kept, by ``on_saturation``; returns the flat tops and the valid-sample mask."""
+    rdt = float((data["t"][-1] - data["t"][0]) / (n - 1))
+    tops = [ft for fld in SAT_FIELDS for ft in find_flat_tops(data[fld], rdt, field=fld, quantum=quantum[fld])]
+    valid = None
+    if tops:
+        what = describe(tops, {"x": "m", "f": "N"}, row_offset=off)
+        if on_saturation == "error":
+            raise DataError(
+                f"{path}: saturated sensor: {what}; re-run the test within the sensor's range, or leave those "
+                "samples out of fitting and metrics with on_saturation='exclude' / --on-saturation exclude"
+            )
+        if on_saturation == "exclude":
+            g = guard_samples(1.0 / rdt)
+            valid = saturation_mask(n, tops, 1.0 / rdt, g)
+            m["masked"] = {"samples": int(n - valid.sum()), "guard": g, "reason": "saturation"}
+            warnings.warn(
+                f"{path}: saturated sensor: {what}; {int(n - valid.sum())} samples (with a guard band of {g} "
+                "samples on each side) are left out of fitting and metrics (keep them with on_saturation='ignore' "
+                "/ --on-saturation ignore, refuse the file with 'error')", SaturationWarning, stacklevel=2,
+            )
+    return tops, valid
+
+
+def _pick_columns(path: Path, df: pd.DataFrame, columns: dict[str, str | None],
+                  lengths: dict[str, int]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """The record fields read from the file's columns (mapped, or by their own names) and the columns used."""
+    data: dict[str, np.ndarray] = {}
+    picked: dict[str, str] = {}
+    for fld in FIELDS:
+        col = columns.get(fld, fld)
+        if not col:
+            continue  # ignored on request
+        if col in df.columns:
+            a = df[col].to_numpy(dtype=float)
+            if col in lengths:
+                a = a[: lengths[col]]
+            data[fld] = a
+            picked[fld] = col
+        elif fld in columns:
+            raise DataError(
+                f"{path}: column '{col}' (mapped to '{fld}') not found; the file has columns "
+                f"{', '.join(map(str, df.columns[:12]))}"
+            )
+    for fld in ("x", "f"):
+        if fld not in data:
+            raise DataError(
+                f"{path}: missing column '{fld}' ({FIELD_KIND[fld]}); map it with --columns {fld}=NAME "
+                f"(the file has columns {', '.join(map(str, df.columns[:12]))})"
+            )
+    return data, picked
+
+
 def load_record(
     path: str | os.PathLike,
     *,
@@ -219,30 +294,7 @@ def load_record(
     src_units = dict(fmeta.get("units", {}))
     src_units.update(units)
     kind = _command_kind(command, src_units.get("i"), fmeta, path)
-    data: dict[str, np.ndarray] = {}
-    picked: dict[str, str] = {}
-    lengths = fmeta.get("_lengths", {})
-    for fld in FIELDS:
-        col = columns.get(fld, fld)
-        if not col:
-            continue  # ignored on request
-        if col in df.columns:
-            a = df[col].to_numpy(dtype=float)
-            if col in lengths:
-                a = a[: lengths[col]]
-            data[fld] = a
-            picked[fld] = col
-        elif fld in columns:
-            raise DataError(
-                f"{path}: column '{col}' (mapped to '{fld}') not found; the file has columns "
-                f"{', '.join(map(str, df.columns[:12]))}"
-            )
-    for fld in ("x", "f"):
-        if fld not in data:
-            raise DataError(
-                f"{path}: missing column '{fld}' ({FIELD_KIND[fld]}); map it with --columns {fld}=NAME "
-                f"(the file has columns {', '.join(map(str, df.columns[:12]))})"
-            )
+    data, picked = _pick_columns(path, df, columns, fmeta.get("_lengths", {}))
     if "i" not in data:
         if current is None:
             raise DataError(
@@ -267,19 +319,7 @@ def load_record(
     if tinfo["time"] != "file" or "time_base" not in m:
         m["time_base"] = tinfo
     # clipping (file units), then unit conversion
-    clipped: dict[str, Any] = {}
-    quantum: dict[str, np.ndarray] = {}
-    for fld in ("x", "v", "f", "i"):
-        if fld not in data:
-            continue
-        u = src_units.get(fld, SI[kind] if fld == "i" else SI[FIELD_KIND[fld]])
-        fac = factor(fld, u, source=str(path), kind=kind if fld == "i" else None)
-        if fld in clip:
-            data[fld], clipped[fld] = apply_clip(data[fld], clip[fld], u)
-        if fld in SAT_FIELDS:
-            quantum[fld] = print_quantum(data[fld]) * fac
-        data[fld] = data[fld] * fac
-        src_units[fld] = u
+    clipped, quantum = _clip_to_si(path, data, src_units, clip, kind)
     # length / finiteness / time / command checks before deriving velocity
     validate_arrays(data, source=str(path), command=kind, row_offset=off)
     if velocity == "auto":
@@ -291,25 +331,7 @@ def load_record(
     else:
         data["v"] = derive_velocity(data["t"], data["x"], method=velocity)
         vel_note = f"derived from displacement ({velocity})"
-    rdt = float((data["t"][-1] - data["t"][0]) / (n - 1))
-    tops = [ft for fld in SAT_FIELDS for ft in find_flat_tops(data[fld], rdt, field=fld, quantum=quantum[fld])]
-    valid = None
-    if tops:
-        what = describe(tops, {"x": "m", "f": "N"}, row_offset=off)
-        if on_saturation == "error":
-            raise DataError(
-                f"{path}: saturated sensor: {what}; re-run the test within the sensor's range, or leave those "
-                "samples out of fitting and metrics with on_saturation='exclude' / --on-saturation exclude"
-            )
-        if on_saturation == "exclude":
-            g = guard_samples(1.0 / rdt)
-            valid = saturation_mask(n, tops, 1.0 / rdt, g)
-            m["masked"] = {"samples": int(n - valid.sum()), "guard": g, "reason": "saturation"}
-            warnings.warn(
-                f"{path}: saturated sensor: {what}; {int(n - valid.sum())} samples (with a guard band of {g} "
-                "samples on each side) are left out of fitting and metrics (keep them with on_saturation='ignore' "
-                "/ --on-saturation ignore, refuse the file with 'error')", SaturationWarning, stacklevel=2,
-            )
+    tops, valid = _saturation(path, data, quantum, n, on_saturation, off, m)
     m.update(meta or {})
     m.setdefault("source", str(path))
     m["file_sha256"] = file_sha256(path)

@@ -65,23 +65,12 @@ def _crit(cid: str, name: str, value: float, threshold: float, passes: bool, rat
     return c
 
 
-def acceptance(res: dict) -> dict:
-    """The criteria of docs/method.md section 7 on a results dict, the numbers reported beside them, the diagnosis
-    and the caveats (module docstring).
+_REF_KEYS = ("H", "S", "R", "dg", "visc", "visc_s", "visc_a5", "visc_a1", "on_s", "ex", "bp", "best_r", "n_rec")
 
-    Parameters
-    ----------
-    res : dict
-        The results of :func:`sysid.evaluate.evaluate` (``harmonic``, ``sweep``, ``random``, ``diagnostics``,
-        and where present ``random_best_passive``, ``harmonic_best_constant``, ``pairs``, ``robustness``).
 
-    Returns
-    -------
-    dict
-        ``criteria`` (assessed: ``id``, ``name``, ``value``, ``threshold``, ``ratio``, ``unit``, ``pass`` and, with
-        several network pairs, ``pairs``), ``all_pass``, ``n_pass``, ``not_assessed``, ``reported``, ``why`` (the
-        diagnosis when a criterion fails), ``diagnosis``, ``caveats`` and ``references``.
-    """
+def _references(res: dict) -> dict:
+    """The results the criteria read and the references they are judged against (best passive dampers, the
+    exact inverse, the number of random records)."""
     H, S, R = res["harmonic"], res["sweep"], res["random"]
     dg = res["diagnostics"]
     visc = min(v["x5"] for v in H["passive_viscous"]["variants"].values())
@@ -94,6 +83,14 @@ def acceptance(res: dict) -> dict:
                                             "x5_rms": R["passive_viscous"]["x5_rms"]}
     best_r = bp["x5_rms"]
     n_rec = R["nn_mrc"].get("n_records", 1)
+    return dict(zip(_REF_KEYS, (H, S, R, dg, visc, visc_s, visc_a5, visc_a1, on_s, ex, bp, best_r, n_rec),
+                    strict=True))
+
+
+def _main_criteria(res: dict, ref: dict) -> list[dict]:
+    """Criteria 1-6 (with 4b, 4c) for every network pair, each with what it tests and, for a controller
+    criterion, the exact inverse on the same check."""
+    H, S, R, dg, visc, visc_s, visc_a5, visc_a1, on_s, ex, bp, best_r, n_rec = (ref[k] for k in _REF_KEYS)
     # pair 1 from the headline entries (so the criteria follow them), further pairs from their rows
     rows = [{"x5": H["nn_mrc"]["x5"], "a5": H["nn_mrc"]["a5"], "sweep_x5_peak": S["nn_mrc"]["x5_peak"],
              "random_x5_rms": R["nn_mrc"]["x5_rms"]}]
@@ -135,6 +132,12 @@ def acceptance(res: dict) -> dict:
                           [{"pair": k + 1, "value": v, "pass": p} for k, (v, p) in enumerate(zip(vals, passes,
                                                                                                   strict=True))]
                           if len(rows) > 1 else None, **extra))
+    return crit
+
+
+def _robust_criteria(res: dict) -> tuple[list[dict], list[dict]]:
+    """Criteria 7 and 8 from the robustness study, or their listing as not assessed."""
+    crit: list[dict] = []
     not_assessed = []
     rob = res.get("robustness")
     rob_names = {"robust_mismatch": "mismatch: nn_mrc harmonic x5 <= 0.85 x nominal viscous in >= 95% of the plants",
@@ -160,6 +163,12 @@ def acceptance(res: dict) -> dict:
     else:
         not_assessed = [{"id": k, "name": v, "how": "run python -m sysid.evaluate with --robustness"}
                         for k, v in rob_names.items()]
+    return crit, not_assessed
+
+
+def _reported(res: dict, ref: dict) -> list[dict]:
+    """The numbers reported beside the criteria, each with the reason it has no criterion."""
+    H, S, R, dg, visc, visc_s, visc_a5, visc_a1, on_s, ex, bp, best_r, n_rec = (ref[k] for k in _REF_KEYS)
     # ---- reported beside the criteria (no pass/fail; the reason is stated)
     nn_h, nn_r = H["nn_mrc"], R["nn_mrc"]
     pv_r = R["passive_viscous"]
@@ -198,6 +207,14 @@ def acceptance(res: dict) -> dict:
         reported.append({"id": "pairs_x5", "name": f"harmonic x5 of nn_mrc over the {pr['n']} network pairs",
                          "value": sp["mean"], "std": sp["std"], "min": sp["min"], "max": sp["max"], "unit": "m",
                          "note": "networks trained with different seeds; every criterion must pass for every pair"})
+    return reported
+
+
+def _diagnosis(res: dict, ref: dict) -> list[str]:
+    """The error split and the other reasons, always computed: the why of a failed criterion."""
+    H, S, R, dg, visc, visc_s, visc_a5, visc_a1, on_s, ex, bp, best_r, n_rec = (ref[k] for k in _REF_KEYS)
+    nn_h, nn_r = H["nn_mrc"], R["nn_mrc"]
+    rob = res.get("robustness")
     # ---- the diagnosis is always computed; it is the "why" when a criterion fails
     why = []
     d = nn_h["damper"]
@@ -255,7 +272,14 @@ def acceptance(res: dict) -> dict:
     if S["nn_mrc"].get("max_spread", 0) > 0.05:
         why.append(f"over the sweep the NN-MRC response is not periodic at some frequencies (largest spread of the "
                    f"per-cycle x5 peaks {100 * S['nn_mrc']['max_spread']:.0f}% of J)")
-    all_pass = bool(all(c["pass"] for c in crit))
+    return why
+
+
+def _caveats(res: dict, ref: dict) -> list[str]:
+    """Where a pass may be for the wrong reason (a reference network off the law, a response that is not
+    periodic): said next to the verdict, never changing it."""
+    H, S, dg = ref["H"], ref["S"], ref["dg"]
+    refnet = dg.get("reference_network", {}).get("error_rel_rms")
     # caveats: the criteria can pass for the wrong reason (a reference network that does not realise the F+NS
     # law, an erratic response); say so next to the verdict
     caveats = []
@@ -267,18 +291,46 @@ def acceptance(res: dict) -> dict:
     if spread > CAVEAT_SPREAD:
         caveats.append(f"the NN-MRC response is not periodic (per-cycle x5 peaks spread by up to {100 * spread:.0f}% "
                        f"of J, > {100 * CAVEAT_SPREAD:.0f}%): the cycle-peak measures depend on the window")
+    return caveats
+
+
+def _verdict(crit: list[dict]) -> dict:
+    """The criteria counted by what they test, the limits of the device and law apart."""
     real = [c for c in crit if c["tests"] == "realisation"]
     ctrl = [c for c in crit if c["tests"] == "controller" and not c.get("device_limit")]
     limits = [c for c in crit if c.get("device_limit")]
-    verdict = {"realisation": {"pass": sum(c["pass"] for c in real), "of": len(real)},
-               "controller": {"pass": sum(c["pass"] for c in ctrl), "of": len(ctrl)},
-               "device_limits": [{"id": c["id"], "name": c["name"], "pass": c["pass"],
-                                  "exact_inverse": c["exact_inverse"]["value"], "threshold": c["threshold"],
-                                  "unit": c["unit"]}
-                                 for c in limits]}
-    return {"criteria": crit, "all_pass": all_pass, "n_pass": sum(c["pass"] for c in crit), "verdict": verdict,
-            "not_assessed": not_assessed, "reported": reported, "why": [] if all_pass else why, "diagnosis": why,
-            "caveats": caveats,
-            "references": {"viscous_harmonic_x5": visc, "viscous_sweep_peak": visc_s, "viscous_harmonic_a5": visc_a5,
-                           "passive_on_sweep_peak": on_s, "exact_inverse_fns_harmonic_x5": ex,
-                           "best_passive_random_x5_rms": best_r}}
+    return {"realisation": {"pass": sum(c["pass"] for c in real), "of": len(real)},
+            "controller": {"pass": sum(c["pass"] for c in ctrl), "of": len(ctrl)},
+            "device_limits": [{"id": c["id"], "name": c["name"], "pass": c["pass"],
+                               "exact_inverse": c["exact_inverse"]["value"], "threshold": c["threshold"],
+                               "unit": c["unit"]} for c in limits]}
+
+
+def acceptance(res: dict) -> dict:
+    """The criteria of docs/method.md section 7 on a results dict, the numbers reported beside them, the diagnosis
+    and the caveats (module docstring).
+
+    Parameters
+    ----------
+    res : dict
+        The results of :func:`sysid.evaluate.evaluate` (``harmonic``, ``sweep``, ``random``, ``diagnostics``,
+        and where present ``random_best_passive``, ``harmonic_best_constant``, ``pairs``, ``robustness``).
+
+    Returns
+    -------
+    dict
+        ``criteria`` (assessed: ``id``, ``name``, ``value``, ``threshold``, ``ratio``, ``unit``, ``pass`` and, with
+        several network pairs, ``pairs``), ``all_pass``, ``n_pass``, ``not_assessed``, ``reported``, ``why`` (the
+        diagnosis when a criterion fails), ``diagnosis``, ``caveats`` and ``references``.
+    """
+    ref = _references(res)
+    rob_crit, not_assessed = _robust_criteria(res)
+    crit = _main_criteria(res, ref) + rob_crit
+    why = _diagnosis(res, ref)
+    all_pass = bool(all(c["pass"] for c in crit))
+    return {"criteria": crit, "all_pass": all_pass, "n_pass": sum(c["pass"] for c in crit), "verdict": _verdict(crit),
+            "not_assessed": not_assessed, "reported": _reported(res, ref), "why": [] if all_pass else why,
+            "diagnosis": why, "caveats": _caveats(res, ref),
+            "references": {"viscous_harmonic_x5": ref["visc"], "viscous_sweep_peak": ref["visc_s"],
+                           "viscous_harmonic_a5": ref["visc_a5"], "passive_on_sweep_peak": ref["on_s"],
+                           "exact_inverse_fns_harmonic_x5": ref["ex"], "best_passive_random_x5_rms": ref["best_r"]}}

@@ -279,6 +279,86 @@ def _fig_current(out: Path, fitter: BoucWenFitter, refs: dict[str, Any], xlabel:
 # --------------------------------------------------------------------------------------------------
 
 
+def _figures(out: Path, fitter: BoucWenFitter, train, validation, used_train, rows, ref_rows,
+             references) -> tuple[dict[str, str], str, str]:
+    """The card's figures (loops, validation time series and loops, residuals, current dependence) and the
+    command's label and unit."""
+    figs = {}
+    rep = _representative(used_train)
+    pmap = {r["record"]: r.get("fhat") for r in rows["train"]}
+    figs["loops"] = _fig_loops(out, rep, [pmap[r.name] for r in rep])
+    vok = [r for r, row in zip(validation, rows["validation"], strict=True) if "skipped" not in row]
+    if vok:
+        vrep = vok[len(vok) // 2]
+        vmap = {r["record"]: r.get("fhat") for r in rows["validation"]}
+        figs["validation"] = _fig_timeseries(out, vrep, vmap[vrep.name],
+                                             {lab: {r["record"]: r.get("fhat") for r in rr["validation"]}[vrep.name]
+                                              for lab, rr in ref_rows.items()})
+        vrep_loops = _representative(vok, 3)
+        figs["validation_loops"] = _fig_loops(out, vrep_loops, [vmap[r.name] for r in vrep_loops],
+                                              name="validation_loops.png")
+    figs["residuals"] = _fig_residuals(out, rep, [pmap[r.name] for r in rep])
+    from sysid.data.command import command_label
+
+    clabel, cunit = command_label(list(train) + list(validation))
+    figs["current"] = _fig_current(out, fitter, references, xlabel="current [A]" if cunit == "A" else clabel)
+    return figs, clabel, cunit
+
+
+def _metrics_md(metrics: dict[str, Any], ref_rows: dict[str, Any]) -> str:
+    """The Metrics section: ours and the reference models', with the definitions."""
+    def ok(rr):
+        return [r for r in rr if "skipped" not in r]
+
+    mt = {f"{s} (ours)": m for s, m in metrics.items()}
+    for lab, d in ref_rows.items():
+        for s, rr in d.items():
+            mt[f"{s} ({lab})"] = aggregate(ok(rr))
+    body = ("Free-run force prediction (the model is simulated from the measured motion and current, never "
+            "reset to measured force). NRMSE = ||f - fhat|| / ||f - mean f||, fit % = 100 (1 - NRMSE); split "
+            "figures are means over records (each record counts once); NRMSE pooled pools all samples. Peak "
+            "error: (max|fhat| - max|f|) / max|f|; energy error: dissipated energy per cycle (periodic records) or "
+            "in total (others), model vs measured.\n\n" + _metric_table(mt))
+    return body
+
+
+def _figures_md(figs: dict[str, str]) -> str:
+    """The Figures section: each figure with its caption."""
+    fig_md = [f"![hysteresis loops]({figs['loops']})",
+              "Measured (black) vs model (orange) loops, force-displacement and force-velocity, for representative "
+              "training records (spanning current and amplitude)."]
+    if "validation" in figs:
+        fig_md += [f"![validation time series]({figs['validation']})",
+                   "Free-run prediction of a validation record: whole record, zoom on the largest force, residual.",
+                   f"![validation loops]({figs['validation_loops']})", "Validation loops."]
+    fig_md += [f"![residuals]({figs['residuals']})",
+               "Training residuals (normalised by the record's force standard deviation) against velocity and "
+               "their distribution.",
+               f"![current dependence]({figs['current']})",
+               "Current dependence: hysteretic force capacity alpha(u) z_s(u) and viscous coefficient c0(u)."]
+    return "\n\n".join(fig_md)
+
+
+def _evaluate_records(fitter: BoucWenFitter, train, validation, references) -> tuple[list, dict, dict]:
+    """Per-record metric rows of the fit (training, validation, records left out) and of the reference models."""
+    def ours(r):
+        return fitter.model_.force(r.dt, r.x, r.v, r.i)
+
+    used_train = [r for r in train if r.name not in fitter.excluded_]
+    rows = {"train": evaluate(ours, used_train, keep=True), "validation": evaluate(ours, validation, keep=True)}
+    left_out = [r for r in train if r.name in fitter.excluded_]
+    if left_out:
+        rows["excluded"] = evaluate(ours, left_out, keep=True)
+    ref_rows: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for lab, m in references.items():
+        def fn(r, m=m):
+            return m.force(r.dt, r.x, r.v, r.i)
+
+        ref_rows[lab] = {"train": evaluate(fn, used_train, keep=True),
+                         "validation": evaluate(fn, validation, keep=True)}
+    return used_train, rows, ref_rows
+
+
 def build_card(out_dir: str | Path, fitter: BoucWenFitter, train: Sequence[DamperRecord],
                validation: Sequence[DamperRecord], *, references: dict[str, Any] | None = None,
                reference_notes: dict[str, str] | None = None, truth: Any = None,
@@ -313,21 +393,7 @@ def build_card(out_dir: str | Path, fitter: BoucWenFitter, train: Sequence[Dampe
         references.setdefault("true model", truth)
     model_name = fitter.model
 
-    def ours(r):
-        return fitter.model_.force(r.dt, r.x, r.v, r.i)
-
-    used_train = [r for r in train if r.name not in fitter.excluded_]
-    rows = {"train": evaluate(ours, used_train, keep=True), "validation": evaluate(ours, validation, keep=True)}
-    left_out = [r for r in train if r.name in fitter.excluded_]
-    if left_out:
-        rows["excluded"] = evaluate(ours, left_out, keep=True)
-    ref_rows: dict[str, dict[str, list[dict[str, Any]]]] = {}
-    for lab, m in references.items():
-        def fn(r, m=m):
-            return m.force(r.dt, r.x, r.v, r.i)
-
-        ref_rows[lab] = {"train": evaluate(fn, used_train, keep=True),
-                         "validation": evaluate(fn, validation, keep=True)}
+    used_train, rows, ref_rows = _evaluate_records(fitter, train, validation, references)
 
     def ok(rr):
         return [r for r in rr if "skipped" not in r]
@@ -335,26 +401,7 @@ def build_card(out_dir: str | Path, fitter: BoucWenFitter, train: Sequence[Dampe
     metrics = {s: aggregate(ok(rr)) for s, rr in rows.items()}
     factors = {s: by_factor(ok(rr), command_unit=_cu(fitter)) for s, rr in rows.items() if ok(rr)}
 
-    # ---- figures
-    figs = {}
-    rep = _representative(used_train)
-    pmap = {r["record"]: r.get("fhat") for r in rows["train"]}
-    figs["loops"] = _fig_loops(out, rep, [pmap[r.name] for r in rep])
-    vok = [r for r, row in zip(validation, rows["validation"], strict=True) if "skipped" not in row]
-    if vok:
-        vrep = vok[len(vok) // 2]
-        vmap = {r["record"]: r.get("fhat") for r in rows["validation"]}
-        figs["validation"] = _fig_timeseries(out, vrep, vmap[vrep.name],
-                                             {lab: {r["record"]: r.get("fhat") for r in rr["validation"]}[vrep.name]
-                                              for lab, rr in ref_rows.items()})
-        vrep_loops = _representative(vok, 3)
-        figs["validation_loops"] = _fig_loops(out, vrep_loops, [vmap[r.name] for r in vrep_loops],
-                                              name="validation_loops.png")
-    figs["residuals"] = _fig_residuals(out, rep, [pmap[r.name] for r in rep])
-    from sysid.data.command import command_label
-
-    clabel, cunit = command_label(list(train) + list(validation))
-    figs["current"] = _fig_current(out, fitter, references, xlabel="current [A]" if cunit == "A" else clabel)
+    figs, clabel, cunit = _figures(out, fitter, train, validation, used_train, rows, ref_rows, references)
 
     # ---- card.json
     rng = fitter.train_range_
@@ -405,16 +452,7 @@ def build_card(out_dir: str | Path, fitter: BoucWenFitter, train: Sequence[Dampe
     sections.append(("Identifiability and correlations", _ident_md(fitter)))
     sections.append(("Fit statistics", _stats_md(fitter)))
     sections.append(("Training and evaluation data", _data_md(fitter, train, validation, dataset)))
-    mt = {f"{s} (ours)": m for s, m in metrics.items()}
-    for lab, d in ref_rows.items():
-        for s, rr in d.items():
-            mt[f"{s} ({lab})"] = aggregate(ok(rr))
-    body = ("Free-run force prediction (the model is simulated from the measured motion and current, never "
-            "reset to measured force). NRMSE = ||f - fhat|| / ||f - mean f||, fit % = 100 (1 - NRMSE); split "
-            "figures are means over records (each record counts once); NRMSE pooled pools all samples. Peak "
-            "error: (max|fhat| - max|f|) / max|f|; energy error: dissipated energy per cycle (periodic records) or "
-            "in total (others), model vs measured.\n\n" + _metric_table(mt))
-    sections.append(("Metrics", body))
+    sections.append(("Metrics", _metrics_md(metrics, ref_rows)))
     if ref_rows:
         body = _reference_md(rows, ref_rows, reference_notes)
         from sysid.models.bouc_wen import SpencerBoucWen
@@ -432,19 +470,7 @@ def build_card(out_dir: str | Path, fitter: BoucWenFitter, train: Sequence[Dampe
     sections.append(("Validation records", _record_table(rows["validation"], {lab: d["validation"]
                                                                               for lab, d in ref_rows.items()})))
     sections.append(("Training records", _record_table(rows["train"])))
-    fig_md = [f"![hysteresis loops]({figs['loops']})",
-              "Measured (black) vs model (orange) loops, force-displacement and force-velocity, for representative "
-              "training records (spanning current and amplitude)."]
-    if "validation" in figs:
-        fig_md += [f"![validation time series]({figs['validation']})",
-                   "Free-run prediction of a validation record: whole record, zoom on the largest force, residual.",
-                   f"![validation loops]({figs['validation_loops']})", "Validation loops."]
-    fig_md += [f"![residuals]({figs['residuals']})",
-               "Training residuals (normalised by the record's force standard deviation) against velocity and "
-               "their distribution.",
-               f"![current dependence]({figs['current']})",
-               "Current dependence: hysteretic force capacity alpha(u) z_s(u) and viscous coefficient c0(u)."]
-    sections.append(("Figures", "\n\n".join(fig_md)))
+    sections.append(("Figures", _figures_md(figs)))
     sections.append(("Caveats", _caveats_md(fitter, metrics, ref_rows, rows, extra_caveats)))
     if cunit != "A":  # a voltage-commanded damper: say so in every table (the parameters' names keep "u")
         sections = [(t, b.replace("current [A]", clabel)) for t, b in sections]

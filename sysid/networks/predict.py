@@ -63,6 +63,13 @@ def predict_frame(model_dir: str | Path, frame, mode: str | None = None, source:
     if not fs:
         raise DataError(f"{model_dir}: the grey-box card records no sample rate (its training records had several); "
                         "refit it on records at one rate")
+    tcol = columns.get("t", "t")
+    if tcol in frame.columns and len(frame) > 1:
+        t = frame[tcol].to_numpy(dtype=float) * (factor("t", units["t"], source=source) if "t" in units else 1.0)
+        step = float(np.median(np.diff(t)))
+        if not abs(step * float(fs) - 1.0) <= 1e-3:
+            raise DataError(f"{source}: column '{tcol}' steps {step:.6g} s but the grey-box network {model_dir} runs "
+                            f"at {float(fs):g} Hz ({1.0 / float(fs):.6g} s): resample the table to its rate")
     f_bw = np.asarray(bw.force(1.0 / float(fs), rec["x"], rec["v"], rec["i"]), dtype=float)
     if "f_bw" in model.inputs:
         rec["f_bw"] = f_bw
