@@ -2,7 +2,8 @@
 
 Usage: ``python benchmarks/bench_export.py [--quick]``
 
-The controller is the committed NN-MRC (``reports/reference/model`` + ``reports/inverse-rotary_mr/model``,
+The controller is the committed NN-MRC (``reports/nn-mrc-rotary_mr/reference/model`` +
+``reports/nn-mrc-rotary_mr/inverse/model``,
 g from the cards), exported with ``sysid.export`` (C double and ONNX float64; the export's own checks run).
 The inputs are the damper motion and force of a 10 s closed-loop simulation (10,001 controller samples),
 replayed through each implementation, which must reproduce the closed loop's commands:
@@ -44,7 +45,7 @@ from sysid.export.numpy_step import NumpyStep  # noqa: E402
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
-INV, REF = ROOT / "reports/inverse-rotary_mr/model", ROOT / "reports/reference/model"
+INV, REF = ROOT / "reports/nn-mrc-rotary_mr/inverse/model", ROOT / "reports/nn-mrc-rotary_mr/reference/model"
 C_PASSES = 20 if args.quick else 200
 PY_STEPS = 2_000 if args.quick else 10_001
 REPS = 3 if args.quick else 5

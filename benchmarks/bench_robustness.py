@@ -9,7 +9,8 @@ Measured, in one process, on the harmonic case of the reference frame with the T
   every ``k``-th scenario (k = 8 full, 4 quick: all scenario kinds stay in it), extrapolated to the whole
   study by the scenario count; its x5 values are checked equal to the batch's.
 
-The networks are the committed ones (``reports/inverse-rotary_mr/model``, ``reports/reference/model``) when
+The networks are the committed ones (``reports/nn-mrc-rotary_mr/inverse/model``,
+``reports/nn-mrc-rotary_mr/reference/model``) when
 present, else the stand-ins of :mod:`sysid.control.standin` (the time depends on the networks' size; the line says
 which). The controllers are the evaluation's headline ones for the committed networks (formula gains,
 clipped-optimal r = 2e-3, passive-on 1 A). BLAS threads are pinned to 1; numba uses all its threads. Run::
@@ -49,7 +50,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def networks(omega1: float):
     """The committed networks, else the test stand-ins; and a label saying which."""
-    inv_dir, ref_dir = ROOT / "reports/inverse-rotary_mr/model", ROOT / "reports/reference/model"
+    inv_dir = ROOT / "reports/nn-mrc-rotary_mr/inverse/model"
+    ref_dir = ROOT / "reports/nn-mrc-rotary_mr/reference/model"
     if (inv_dir / "config.json").is_file() and (ref_dir / "config.json").is_file():
         from sysid.evaluate import load_models
 

@@ -16,11 +16,12 @@
 # %% [markdown]
 # # 2. Inverse MR-damper network
 #
-# The tuned inverse network of the pipeline (`inverse-rotary_mr/model`): current from the `|v|`, `|f|`
-# histories (paper eq. 6), trained with Levenberg-Marquardt, its architecture chosen by the optuna search.
-# Validated on the independent `rotary_mr` validation records (random motion, random current) in two ways:
-# the predicted current against the commanded one, and force tracking, i.e. the predicted current driving
-# the paper's Table 1 damper (`ClassicBoucWen.table1()`) on the measured motion.
+# The loop-trained inverse network of the pipeline (`nn-mrc-rotary_mr/inverse/model`): the command the exact
+# inverse of the Table 1 damper gives for a desired force, learned at the states the closed loop visits, from the
+# velocity, the desired force, the last measured force and its own last command (Levenberg-Marquardt). Checked
+# here off the loop, on the independent `rotary_mr` validation records (random motion, random current): asked for
+# the force the damper really produced, it should return the current that produced it; and force tracking, i.e.
+# the predicted current driving the paper's Table 1 damper (`ClassicBoucWen.table1()`) on the measured motion.
 
 # %%
 import shutil
@@ -37,11 +38,10 @@ from sysid.artefacts import load_network
 from sysid.datasets import load_dataset
 from sysid.metrics import regression_metrics
 from sysid.models.bouc_wen import ClassicBoucWen
-from sysid.networks.inverse import inverse_records
 from sysid.report import find_reports
 
 REPORTS = find_reports()
-MODEL_DIR = REPORTS / "inverse-rotary_mr" / "model"
+MODEL_DIR = REPORTS / "nn-mrc-rotary_mr" / "inverse" / "model"
 assert (MODEL_DIR / "card.json").exists(), f"{MODEL_DIR}: no inverse network; run the pipeline first"
 net, card = load_network(MODEL_DIR)
 records = load_dataset("rotary_mr", split="validation")["validation"]
@@ -56,7 +56,10 @@ print(f"network: {card['parameters']['hidden']['value']} hidden, lag_step {card[
 # %%
 # which card split each record was scored in: with a search, 'validation' chose the architecture, 'test' did not
 split_of = {row["record"]: split for split, rs in card.get("per_record", {}).items() for row in rs}
-preds = net.predict(inverse_records(records), mode="one-step")
+# off the loop the desired force is the force the damper produced, and the last command the commanded current
+signals = {"v": "v", "f": "f", "f_meas": "f", "x": "x", "i": "i"}
+preds = net.predict([{k: getattr(r, signals[k]) for k in [*net.inputs, net.output]} for r in records],
+                    mode="one-step")
 preds = preds if isinstance(preds, list) else [preds]
 rows = []
 fig, axes = plt.subplots(len(records), 2, figsize=(15, 3.2 * len(records)), squeeze=False,

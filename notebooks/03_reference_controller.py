@@ -31,11 +31,11 @@ from IPython.display import display
 
 from sysid.artefacts import load_network
 from sysid.metrics import regression_metrics
-from sysid.models.reference import H_FNS, harmonic_motion
+from sysid.models.reference import H_FNS, fns_law, harmonic_motion
 from sysid.report import find_reports
 
 REPORTS = find_reports()
-REF = REPORTS / "reference" / "model"  # written by `tune reference` (the pipeline's search)
+REF = REPORTS / "nn-mrc-rotary_mr" / "reference" / "model"  # loop-trained (python -m sysid.fit nn-mrc)
 assert (REF / "card.json").exists(), f"{REF}: no reference network; run the pipeline first"
 net, card = load_network(REF)
 f1 = card["f1_hz"]
@@ -56,6 +56,8 @@ fig, axes = plt.subplots(len(amplitudes), len(ratios), figsize=(13, 10), sharex=
 rows = []
 for ax_row, a in zip(axes, amplitudes, strict=True):
     motions = [harmonic_motion(a, r * f1, fs=FS, cycles=3.0) for r in ratios]
+    for m in motions:  # the law the network learns and the loop realises: the energy amplitude at f1
+        m["f"] = fns_law(m["x"], m["v"], 2 * np.pi * f1)
     preds = net.predict([{k: m[k] for k in ("x", "v")} for m in motions], mode="one-step")
     for ax, r, m, p in zip(ax_row, ratios, motions, preds, strict=True):
         last = slice(-int(round(FS / (r * f1))), None)
@@ -83,9 +85,11 @@ fr = pd.DataFrame(card["frequency_response"])
 display(fr.style.format("{:.4g}"))
 fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 3.8))
 a1.plot(fr["ratio"], fr["abs_H"], "o-", label="network")
+a1.plot(fr["ratio"], fr["abs_H_law"], "s:", color="k", label="law (energy amplitude at f1)")
 a1.axhline(abs(H_FNS), color="k", ls="--", label=f"ideal |H| = {abs(H_FNS):.4f}")
 a1.set(xlabel="f / f1", ylabel="|H|", title="equivalent linear gain")
 a2.plot(fr["ratio"], fr["phase_deg"], "o-", label="network")
+a2.plot(fr["ratio"], fr["phase_law_deg"], "s:", color="k", label="law")
 a2.axhline(np.degrees(np.angle(H_FNS)), color="k", ls="--", label=f"ideal {np.degrees(np.angle(H_FNS)):.2f} deg")
 a2.set(xlabel="f / f1", ylabel="phase [deg]", title="phase")
 for ax in (a1, a2):

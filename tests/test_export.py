@@ -27,8 +27,8 @@ from sysid.export.__main__ import main as export_main
 from sysid.export.check import find_cc
 
 ROOT = Path(__file__).resolve().parents[1]
-INV = ROOT / "reports/inverse-rotary_mr/model"
-REF = ROOT / "reports/reference/model"
+INV = ROOT / "reports/nn-mrc-rotary_mr/inverse/model"
+REF = ROOT / "reports/nn-mrc-rotary_mr/reference/model"
 # the rotary_mr test record: neither trained on nor used for early stopping or selection (inverse card)
 HELD_OUT = ROOT / "datasets/rotary_mr/validation/random_2.parquet"
 CC = find_cc()

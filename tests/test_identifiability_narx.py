@@ -245,14 +245,13 @@ def test_inverse_network_against_the_exact_inverse_on_held_out_motion():
 
 
 def test_reference_network_realises_the_fns_law_off_its_grid():
-    """Trained on the harmonic grid (1-10 mm x 0.8-1.4 f1, 42 records), lags spaced 10 ms so that they see the
-    motion's curvature. At 12 points off the grid (1.7, 5.1, 9.1 mm x 0.85, 1.05, 1.25, 1.35 f1) the network's
-    first-harmonic complex stiffness F1 / X1 must be within 5% of the law's H = -1/2 + 2i/pi (theory: the law's
-    describing function). Consequence, computed from the frame's mode-1 eigenvalue at the calibrated gain: a 5%
-    error moves the added damping ratio by at most 7.0% (1 degree of phase is 2.3%; 5% of gain 0.4%). Measured:
-    at most 3.6%; the frequency-blind design (lags 1 ms apart) misses by up to 18%."""
+    """Trained on the harmonic grid (1-10 mm x 0.8-1.4 f1, 42 records), lags spaced 10 ms. Its target is the law
+    the loop realises (energy amplitude at f1), so at 12 points off the grid (1.7, 5.1, 9.1 mm x 0.85, 1.05, 1.25,
+    1.35 f1) the network's first-harmonic complex stiffness F1 / X1 must be within 5% of the law's own F1 / X1 at
+    that point (at f1 the law's H = -1/2 + 2i/pi, the describing function). Consequence, computed from the frame's
+    mode-1 eigenvalue at the calibrated gain: the added damping ratio with the network's H within 8% of the one
+    with the law's H (a 5% error in H moves it by at most 7.0%)."""
     from sysid.control import calibrate, damping_ratio, mode1_eigenvalue, reference_frame
-    from sysid.models.reference import H_FNS
     from sysid.networks.reference import fit_reference, reference_frequency_response
 
     frame = reference_frame()
@@ -262,6 +261,8 @@ def test_reference_network_realises_the_fns_law_off_its_grid():
     for a in (1.7e-3, 5.1e-3, 9.1e-3):
         for row in reference_frequency_response(model, f1, amplitude=a, ratios=(0.85, 1.05, 1.25, 1.35)):
             H = row["abs_H"] * np.exp(1j * np.radians(row["phase_deg"]))
-            assert abs(H / H_FNS - 1) <= 0.05, (a, row)
+            H_law = row["abs_H_law"] * np.exp(1j * np.radians(row["phase_law_deg"]))
+            assert abs(H / H_law - 1) <= 0.05, (a, row)
             zeta = damping_ratio(mode1_eigenvalue(frame, cal.g_opt_exact * H, 0.0, structural_damping=False))
-            assert abs(zeta / cal.fns.zeta_exact - 1) <= 0.08, (a, row, zeta)
+            zeta_law = damping_ratio(mode1_eigenvalue(frame, cal.g_opt_exact * H_law, 0.0, structural_damping=False))
+            assert abs(zeta / zeta_law - 1) <= 0.08, (a, row, zeta, zeta_law)

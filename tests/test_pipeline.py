@@ -12,19 +12,22 @@ from sysid.fit import main
 @pytest.mark.e2e
 def test_quick_pipeline_writes_every_card_and_index(quick_reports):
     out = quick_reports
-    for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts", "bouc-wen-utfsm_mts-per-current", "inverse-utfsm_mts",
-              "reference/model"):
+    for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts", "bouc-wen-utfsm_mts-per-current",
+              "nn-mrc-rotary_mr/reference/model", "nn-mrc-rotary_mr/inverse/model", "nn-mrc-utfsm_mts/inverse/model"):
         card = json.loads((out / d / "card.json").read_text())
         assert card["model_type"] and card["metrics"], d
         assert (out / d / "model_card.md").exists() and (out / d.split("/")[0] / "stage.json").exists()
-    inv = json.loads((out / "inverse-rotary_mr" / "model" / "card.json").read_text())
-    assert inv["search"]["n_trials"] >= 3 and inv["search"]["best_params"]
-    # the inverse search is scored in closed loop, and the final model reproduces its best trial's score
-    assert inv["closed_loop"]["force_history"] == inv["search"]["best_params"]["force_history"]
-    assert inv["closed_loop"]["validation"]["score"] == pytest.approx(inv["search"]["best_value"], rel=1e-9)
-    ref = json.loads((out / "reference" / "model" / "card.json").read_text())
-    assert ref["closed_loop"]["validation"]["law_deviation_mean"] == pytest.approx(ref["search"]["best_value"],
-                                                                                  rel=1e-9)
+    for chain in ("nn-mrc-rotary_mr", "nn-mrc-utfsm_mts"):
+        recipe = json.loads((out / chain / "card.json").read_text())
+        assert recipe["model_type"] == "nn_mrc_recipe" and recipe["pairs"][0]["seed"] == 0
+        rows = recipe["rounds"]["0"]
+        # round 0 learns the expert's states, round 1 those NN-MRC met; the kept round has the best validation score
+        assert [r["round"] for r in rows] == [0, 1] and rows[1]["total_inv_samples"] > rows[0]["total_inv_samples"]
+        best = recipe["pairs"][0]["best_round"]
+        assert rows[best]["score"] == min(r["score"] for r in rows)
+        inv = json.loads((out / chain / "inverse" / "model" / "card.json").read_text())
+        assert inv["closed_loop"]["force_history"] == "measured" and inv["fs_hz"] == 1000.0
+        assert inv["closed_loop"]["validation"]["score"] == pytest.approx(rows[best]["score"], rel=1e-12)
     res = json.loads((out / "closed-loop" / "results.json").read_text())
     for k in ("passive_viscous", "passive_off", "passive_on", "mr_viscous", "nn_mrc", "ideal_fns",
               "exact_inverse_fns", "clipped_optimal"):
@@ -33,11 +36,9 @@ def test_quick_pipeline_writes_every_card_and_index(quick_reports):
     utfsm = json.loads((out / "closed-loop-utfsm_mts" / "results.json").read_text())
     assert utfsm["protocol"]["plant"]["model_class"] == "SpencerBoucWen"
     assert utfsm["protocol"]["frame"]["kind"] == "scaled"
-    inv_u = json.loads((out / "inverse-utfsm_mts" / "card.json").read_text())
-    assert inv_u["verdict"]["status"] in ("fit for control", "not fit for control")
     index = (out / "index.md").read_text()
-    assert "Acceptance" in index and "inverse-rotary_mr/model/model_card.md" in index
-    assert "closed-loop-utfsm_mts" in index
+    assert "Acceptance" in index and "nn-mrc-rotary_mr/model_card.md" in index
+    assert "closed-loop-utfsm_mts" in index and "loop-trained NN-MRC pairs" in index
 
 
 def _criteria(quick_reports):
@@ -66,8 +67,8 @@ def test_quick_closed_loop_acceptance_harmonic(quick_reports):
     """The harmonic criteria of the --quick run are judged as stated: x5 against 0.85 x the best viscous damper's
     and against 1.10 x the exact inverse's, pass exactly when the value is within the threshold.
 
-    Whether NN-MRC passes them is the report's finding, not a test's: the quick run's networks (3 trials, 15
-    epochs, searches scored on the random validation records only) gave 1.2x the exact inverse here.
+    Whether NN-MRC passes them is the report's finding, not a test's: the quick run's networks (one aggregation
+    round, 60 epochs) are not the full run's.
     """
     res, crit = _criteria(quick_reports)
     harm = {n: c for n, c in crit.items() if n.startswith("harmonic x5")}
@@ -95,9 +96,9 @@ def test_quick_closed_loop_report_explains_misses(quick_reports):
 
 @pytest.mark.e2e
 def test_rerun_reuses_stages_by_content_key(quick_reports, capsys):
-    rc = main(["pipeline", "--quick", "--out", str(quick_reports), "--stage", "reference"])
+    rc = main(["pipeline", "--quick", "--out", str(quick_reports), "--stage", "nn-mrc-rotary_mr"])
     assert rc == 0
-    assert "reference              reused" in capsys.readouterr().out
+    assert "nn-mrc-rotary_mr       reused" in capsys.readouterr().out
 
 
 @pytest.mark.e2e
@@ -113,6 +114,8 @@ def test_unknown_stage_is_one_line_error(tmp_path):
     (["narx", "--data", "DATA", "--inputs", "u", "--output", "y", "--lags", "u=0:2,y=one", "--out", "OUT"],
      "not an integer range"),
     (["reference", "--epochs", "0", "--out", "OUT"], "--epochs must be at least 1"),
+    (["nn-mrc", "--seeds", "0,0.5", "--out", "OUT"], "distinct integer seeds"),
+    (["nn-mrc", "--damper", "missing-card", "--out", "OUT"], "missing-card"),
 ])
 @pytest.mark.e2e
 def test_network_cli_bad_input(tmp_path, argv, msg):
@@ -130,6 +133,7 @@ def test_network_cli_bad_input(tmp_path, argv, msg):
 
 @pytest.mark.e2e
 def test_predict_cli_runs_a_network(quick_reports, tmp_path):
+    import numpy as np
     import pandas as pd
 
     from sysid.datasets import load_dataset
@@ -140,13 +144,14 @@ def test_predict_cli_runs_a_network(quick_reports, tmp_path):
     df["v_mm"] = df["v"] * 1e3
     df.drop(columns=["v"]).to_csv(src, index=False)
     out = tmp_path / "pred.csv"
-    rc = subprocess.run([sys.executable, "-m", "sysid.predict", "--model", str(quick_reports / "inverse-rotary_mr" /
-                         "model"), "--data", str(src), "--out", str(out), "--columns", "v=v_mm", "--units", "v=mm/s"],
-                        capture_output=True, text=True)
+    rc = subprocess.run([sys.executable, "-m", "sysid.predict", "--model", str(quick_reports / "nn-mrc-rotary_mr" /
+                         "reference" / "model"), "--data", str(src), "--out", str(out), "--columns", "v=v_mm",
+                         "--units", "v=mm/s"], capture_output=True, text=True)
     assert rc.returncode == 0, rc.stderr
     pred = pd.read_csv(out)
-    p = pred["i_pred"]
-    assert "i_pred" in pred and p.isna().sum() < 50 and p.dropna().between(0, 2.0).all()
+    p = pred["f_pred"].to_numpy()
+    # the reference network's output is a force over the gain [m]: half the stroke at most
+    assert p[~np.isnan(p)].size > 2900 and np.nanmax(np.abs(p)) < np.abs(df["x"]).max() * 1.5 + 1e-3
 
 
 @pytest.mark.e2e

@@ -47,14 +47,14 @@ import numpy as np
 
 from sysid._errors import DataError
 from sysid.control.calibration import calibrate
-from sysid.control.controllers import ExactInverseFNS, FNSNNInverse, ReferenceNNExactInverse
+from sysid.control.controllers import NNMRC, ExactInverseFNS, FNSNNInverse, ReferenceNNExactInverse
 from sysid.control.excitation import kanai_tajimi, sweep
 from sysid.control.policy import MLPPolicy
 from sysid.control.response import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 from sysid.control.simulate import ClosedLoop, harmonic_scenario, random_scenario
 from sysid.control.structure import ShearFrame, reference_frame
 from sysid.data import DamperRecord
-from sysid.models.reference import energy_amplitude, fns_force
+from sysid.models.reference import fns_law
 from sysid.networks.inverse import sample_rate
 
 __all__ = ["CAVEAT_REFERENCE_DEVIATION", "CAVEAT_SPREAD", "InverseValidation", "ReferenceValidation",
@@ -139,7 +139,17 @@ class InverseValidation:
             finite), ``max_ratio`` (worst over every case), ``scored_on``, and ``cases``: one row per excitation
             with ``x5`` of the network and of the exact inverse [m] and whether it is scored.
         """
-        x5 = self._x5(FNSNNInverse(g=self.g, inverse_policy=inverse, i_max=i_max))
+        return self._score(FNSNNInverse(g=self.g, inverse_policy=inverse, i_max=i_max),
+                           "x5 of FNSNNInverse / x5 of ExactInverseFNS (cycle-peak RMS for harmonics, RMS for random)")
+
+    def evaluate_pair(self, reference: MLPPolicy, inverse: MLPPolicy, i_max: float | None = None) -> dict[str, Any]:
+        """Score a whole NN-MRC pair (:class:`~sysid.control.controllers.NNMRC`) against the exact inverse F+NS;
+        the same keys as :meth:`evaluate`."""
+        return self._score(NNMRC(g=self.g, reference_policy=reference, inverse_policy=inverse, i_max=i_max),
+                           "x5 of NN-MRC / x5 of ExactInverseFNS (cycle-peak RMS for harmonics, RMS for random)")
+
+    def _score(self, controller: Any, measure: str) -> dict[str, Any]:
+        x5 = self._x5(controller)
         ratio = x5 / self.baseline
         ok = bool(np.all(np.isfinite(ratio)))
         return {
@@ -147,7 +157,7 @@ class InverseValidation:
             "max_ratio": float(ratio.max()) if ok else math.inf,
             "scored_on": self._scored_on(),
             "g": self.g,
-            "measure": "x5 of FNSNNInverse / x5 of ExactInverseFNS (cycle-peak RMS for harmonics, RMS for random)",
+            "measure": measure,
             "cases": [{"excitation": lab, "x5": float(a), "x5_exact_inverse": float(b), "ratio": float(c),
                        "scored": bool(k)}
                       for lab, a, b, c, k in zip(self.labels, x5, self.baseline, ratio, self.scored, strict=True)],
@@ -165,7 +175,7 @@ def law_forces(result: Any, g: float, omega1: float) -> tuple[np.ndarray, np.nda
     t0, t1 = result.scenario.window
     sel = (R.time >= t0) & (R.time < t1)
     x, v = R.damper_x[sel], R.damper_v[sel]
-    return R.force_des[sel], fns_force(x, v, energy_amplitude(x, v, omega1), g)
+    return R.force_des[sel], g * fns_law(x, v, omega1)
 
 
 def law_deviation(result: Any, g: float, omega1: float) -> float:

@@ -125,6 +125,14 @@ class EvalConfig:
             raise SysidError(f"n_random = {self.n_random}: the random case needs at least one record (5 for the "
                              f"acceptance's mean and spread)")
         seeds = self.random_seeds()
+        from sysid.design.loop_training import TRAINING_SEEDS
+
+        trained = sorted(set(seeds) & set(TRAINING_SEEDS))
+        if trained:
+            raise SysidError(
+                f"random seeds {seeds[0]}..{seeds[-1]} include {', '.join(map(str, trained))}, a seed of the "
+                f"loop-trained networks' training records ({', '.join(map(str, TRAINING_SEEDS))}): the acceptance "
+                "must not be measured on them; choose another --seed")
         clash = sorted(set(seeds) & set(VALIDATION_SEEDS))
         if clash:
             raise SysidError(

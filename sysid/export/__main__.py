@@ -2,10 +2,10 @@
 
 Examples::
 
-    python -m sysid.export --model reports/inverse-rotary_mr/model --format c --out export/inverse-c \\
+    python -m sysid.export --model reports/nn-mrc-rotary_mr/inverse/model --format c --out export/inverse-c \\
         --data datasets/rotary_mr/validation/random_0.parquet
-    python -m sysid.export --controller nn_mrc --inverse reports/inverse-rotary_mr/model \\
-        --reference reports/reference/model --format onnx --dtype float32 --out export/nn_mrc-onnx
+    python -m sysid.export --controller nn_mrc --inverse reports/nn-mrc-rotary_mr/inverse/model \\
+        --reference reports/nn-mrc-rotary_mr/reference/model --format onnx --dtype float32 --out export/nn_mrc-onnx
 """
 
 from __future__ import annotations

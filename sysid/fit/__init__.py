@@ -20,6 +20,7 @@ SUBCOMMANDS = {
     "inverse": "sysid.fit._networks",
     "reference": "sysid.fit._networks",
     "tune": "sysid.fit._tune",
+    "nn-mrc": "sysid.fit._loop",
     "pipeline": "sysid.fit._pipeline",
 }
 

@@ -5,21 +5,17 @@ Stages (each one a CLI command of its own, run in-process):
 1. ``bouc-wen-rotary_mr``  classic Bouc-Wen joint fit of the synthetic campaign (true parameters known)
 2. ``bouc-wen-utfsm_mts``  Spencer fit of the real UTFSM campaign, validated on the earthquake record
    (and ``bouc-wen-utfsm_mts-per-current``: one Spencer model per current level)
-3. ``inverse-rotary_mr``   inverse damper network, chosen by a small optuna search scored in closed loop on
-                           validation excitations (:mod:`sysid.design.validation`); the full run retrains the
-                           chosen settings with two more seeds
-4. ``inverse-utfsm_mts``   inverse network of the real damper, trained on records simulated from the stage-2
-                           model (the campaign mixes 1 ms and 5 ms records and holds no command changes),
-                           validated on the real records and judged in closed loop with that model as the plant
-                           of the scaled frame (its force history chosen there)
-5. ``reference``           reference controller network (F+NS) for the reference frame, chosen by a small
-                           search scored by its deviation from the F+NS law in closed loop (trial 0: the
-                           plain command's default network); two more seeds in the full run
-6. ``closed-loop``         closed-loop evaluation with the stage-3 and stage-5 networks (every seed pair; the
-                           full run adds the robustness study)
-7. ``closed-loop-utfsm_mts`` the real damper's chain: its Spencer card as the plant of the reference frame sized
-                           for it, with the stage-4 and stage-5 networks
-8. ``index.md``            one page linking every card with the headline numbers
+3. ``nn-mrc-rotary_mr``    NN-MRC's inverse and reference networks loop-trained (``python -m sysid.fit nn-mrc``,
+                           :mod:`sysid.design.loop_training`) with the paper's Table 1 damper as the plant of the
+                           reference frame; three seeds (one in the quick run)
+4. ``nn-mrc-utfsm_mts``    the same for the real damper: its stage-2 Spencer card as the plant of the reference
+                           frame sized for it
+5. ``closed-loop``         closed-loop evaluation of the stage-3 pairs (the full run adds the robustness study)
+6. ``closed-loop-utfsm_mts`` the real damper's chain with the stage-4 pairs
+7. ``index.md``            one page linking every card with the headline numbers
+
+``--recipe search`` runs the earlier recipe instead (offline inverse and reference networks chosen by optuna
+searches scored in the loop, :func:`search_stages`); ``benchmarks/bench_pipeline.py`` times both.
 
 With ``--data`` the stages are instead those of :func:`damper_stages`: the same chain for the user's records.
 
@@ -73,18 +69,50 @@ def _budgets(quick: bool, *, ref_stride: str) -> tuple[list[str], list[str], lis
     return bw, tune, ref, "4" if quick else "8"
 
 
-def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
-    """The stage list of the main job (quick: small budgets, for tests and a first look)."""
+def _nn_mrc(quick: bool, seed: int) -> list[str]:
+    """Options of the loop-trained networks: three seeds (the spread over training seeds is part of the verdict),
+    one in the quick run."""
+    return ["--quick", "--seeds", str(seed)] if quick else ["--seeds", ",".join(str(seed + k) for k in range(3))]
+
+
+def _pairs(d: Path, quick: bool) -> list[str]:
+    """The evaluation's ``--inverse ... --reference ...`` for the pairs of an ``nn-mrc`` folder."""
+    names = ["model"] + ([] if quick else ["model-seed1", "model-seed2"])
+    return (["--inverse", *(str(d / "inverse" / n) for n in names)]
+            + ["--reference", *(str(d / "reference" / n) for n in names)])
+
+
+def stages(out: Path, quick: bool, seed: int, recipe: str = "loop") -> list[Stage]:
+    """The stage list of the main job (quick: small budgets, for tests and a first look).
+
+    ``recipe="loop"`` (default): NN-MRC's networks loop-trained for each chain (:mod:`sysid.design.loop_training`);
+    ``"search"``: the earlier recipe, offline networks chosen by optuna searches scored in the loop.
+    """
+    if recipe == "search":
+        return search_stages(out, quick, seed)
     s = str(seed)
-    bw_budget, tune, ref, syn = _budgets(quick, ref_stride="4")
-    inv = ["--epochs", "20", "--stride", "8"] if quick else ["--epochs", "200", "--stride", "2"]
-    # the full run retrains the chosen networks with two more seeds; the closed loop shows the spread over them
-    more = [] if quick else [seed + 1, seed + 2]
-    seeds = ["--final-seeds", ",".join(map(str, more))] if more else []
+    bw = _bouc_wen_stages(out, quick, seed)
+    return bw + [
+        Stage("nn-mrc-rotary_mr", "fit", ["nn-mrc", "--damper", "table1", *_nn_mrc(quick, seed), "--quiet",
+                                          "--out", str(out / "nn-mrc-rotary_mr")]),
+        Stage("nn-mrc-utfsm_mts", "fit", ["nn-mrc", "--damper", str(out / "bouc-wen-utfsm_mts"), "--frame", "scaled",
+                                          *_nn_mrc(quick, seed), "--quiet", "--out", str(out / "nn-mrc-utfsm_mts")],
+              needs=["bouc-wen-utfsm_mts"]),
+        Stage("closed-loop", "evaluate", [*(["--quick"] if quick else ["--robustness"]), "--seed", s,
+                                          *_pairs(out / "nn-mrc-rotary_mr", quick), "--out", str(out / "closed-loop")],
+              needs=["nn-mrc-rotary_mr"]),
+        Stage("closed-loop-utfsm_mts", "evaluate", [*(["--quick"] if quick else []), "--seed", s,
+                                                    "--damper", str(out / "bouc-wen-utfsm_mts"), "--frame", "scaled",
+                                                    *_pairs(out / "nn-mrc-utfsm_mts", quick),
+                                                    "--out", str(out / "closed-loop-utfsm_mts")],
+              needs=["bouc-wen-utfsm_mts", "nn-mrc-utfsm_mts"]),
+    ]
 
-    def nets(stage: str) -> list[str]:
-        return [str(out / stage / "model")] + [str(out / stage / f"model-seed{k}") for k in more]
 
+def _bouc_wen_stages(out: Path, quick: bool, seed: int) -> list[Stage]:
+    """The Bouc-Wen fits of the bundled campaigns (both recipes)."""
+    s = str(seed)
+    bw_budget = ["--budget", "quick"] if quick else ["--budget", "default"]
     return [
         Stage("bouc-wen-rotary_mr", "fit", ["bouc-wen", "--dataset", "rotary_mr", "--model", "classic",
                                             "--mode", "joint", *bw_budget, "--seed", s, "--quiet",
@@ -96,6 +124,22 @@ def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
               ["bouc-wen", "--dataset", "utfsm_mts", "--model", "spencer", "--velocity", "central", "--mode",
                "per-current", *bw_budget, "--seed", s, "--quiet", "--out", str(out / "bouc-wen-utfsm_mts-per-current")],
               data=["utfsm_mts"]),
+    ]
+
+
+def search_stages(out: Path, quick: bool, seed: int) -> list[Stage]:
+    """The earlier recipe's stage list (``pipeline --recipe search``): offline networks chosen by searches."""
+    s = str(seed)
+    _, tune, ref, syn = _budgets(quick, ref_stride="4")
+    inv = ["--epochs", "20", "--stride", "8"] if quick else ["--epochs", "200", "--stride", "2"]
+    # the full run retrains the chosen networks with two more seeds; the closed loop shows the spread over them
+    more = [] if quick else [seed + 1, seed + 2]
+    seeds = ["--final-seeds", ",".join(map(str, more))] if more else []
+
+    def nets(stage: str) -> list[str]:
+        return [str(out / stage / "model")] + [str(out / stage / f"model-seed{k}") for k in more]
+
+    return _bouc_wen_stages(out, quick, seed) + [
         Stage("inverse-rotary_mr", "fit", ["tune", "inverse", "--dataset", "rotary_mr", "--damper", "table1",
                                            "--objective", "closed-loop", *tune, *seeds,
                                            "--seed", s, "--quiet", "--out", str(out / "inverse-rotary_mr")],
@@ -126,7 +170,8 @@ def stages(out: Path, quick: bool, seed: int) -> list[Stage]:
 
 
 def damper_stages(out: Path, quick: bool, seed: int, data_argv: list[str], files: list[str], *, model: str,
-                  frame: str, fs: float, validated: bool, fit_argv: list[str] | None = None) -> list[Stage]:
+                  frame: str, fs: float, validated: bool, fit_argv: list[str] | None = None,
+                  recipe: str = "loop") -> list[Stage]:
     """The main job on a user's own damper records: fit, inverse network, reference network, closed loop.
 
     Parameters
@@ -151,9 +196,23 @@ def damper_stages(out: Path, quick: bool, seed: int, data_argv: list[str], files
         search; else one network is trained with the paper's lags and checked in the loop).
     fit_argv : list of str, optional
         Options of the Bouc-Wen fit (``--input-noise none``, ``--fix k0=0``, ...), passed to the fit stage.
+    recipe : {"loop", "search"}
+        Loop-trained networks (default) or the earlier searched offline networks.
     """
     s = str(seed)
     bw = out / "bouc-wen"
+    if recipe == "loop":
+        loop = ["--damper", str(bw), "--frame", frame]
+        return [
+            Stage("bouc-wen", "fit", ["bouc-wen", *data_argv, "--model", model, "--mode", "joint",
+                                      *(["--budget", "quick"] if quick else ["--budget", "default"]),
+                                      *(fit_argv or []), "--seed", s, "--quiet", "--out", str(bw)], files=files),
+            Stage("nn-mrc", "fit", ["nn-mrc", *loop, "--fs", f"{fs:.10g}", *_nn_mrc(quick, seed), "--quiet",
+                                    "--out", str(out / "nn-mrc")], needs=["bouc-wen"]),
+            Stage("closed-loop", "evaluate", [*(["--quick"] if quick else []), "--seed", s, *loop,
+                                              *_pairs(out / "nn-mrc", quick), "--out", str(out / "closed-loop")],
+                  needs=["bouc-wen", "nn-mrc"]),
+        ]
     bw_budget, tune, ref, syn = _budgets(quick, ref_stride="8")
     loop = ["--damper", str(bw), "--frame", frame]
     if validated:
@@ -225,6 +284,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     fit = p.add_argument_group("the Bouc-Wen fit of your records (as in `bouc-wen`; the fit is always joint mode, "
                                "since the closed loop needs the current dependence, and --quick sets its budget)")
     add_fit_options(g, fit, fit)
+    p.add_argument("--recipe", choices=("loop", "search"), default="loop",
+                   help="how NN-MRC's networks are trained: loop (default; on the states the closed loop visits, "
+                        "labelled by the F+NS law and the exact model inverse) or search (the earlier recipe: offline "
+                        "networks chosen by optuna searches scored in the loop)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stage", default=None, help="run only this stage (and what it needs)")
     p.add_argument("--force", action="store_true", help="recompute even when the content key is unchanged")
@@ -248,7 +311,7 @@ def _plan(a: argparse.Namespace) -> tuple[list[Stage], Path]:
         if fit_argv(a):
             raise DataError(f"{fit_argv(a)[0]} needs --data: the bundled campaigns' fits are fixed (run "
                             "`python -m sysid.fit bouc-wen --dataset NAME ...` to fit one your way)")
-        return stages(Path(a.out or "reports"), a.quick, a.seed), Path(a.out or "reports")
+        return stages(Path(a.out or "reports"), a.quick, a.seed, a.recipe), Path(a.out or "reports")
     if a.out is None:
         raise DataError("with --data, give the output folder: --out DIR (reports/ holds the bundled campaigns)")
     from sysid.data.io import expand_paths
@@ -269,7 +332,7 @@ def _plan(a: argparse.Namespace) -> tuple[list[Stage], Path]:
     files = [str(f) for f in expand_paths(list(a.data) + list(a.validate or []))]
     out = Path(a.out)
     return damper_stages(out, a.quick, a.seed, argv, files, model=a.model, frame=a.frame, fs=fs,
-                         validated=bool(val), fit_argv=fit_argv(a)), out
+                         validated=bool(val), fit_argv=fit_argv(a), recipe=a.recipe), out
 
 
 def _run_stage(st: Stage) -> int:
@@ -396,6 +459,10 @@ def write_index(out: Path, todo: list[Stage], *, quick: bool) -> None:
             lines.append(f"- **{st.name}**: current RMSE {_f(v.get('current_rmse_range'), 3)} of the command range, "
                          f"force-tracking NRMSE {_f(v.get('force_nrmse'))} on held-out records{extra}"
                          + (f"; verdict: **{verdict}**" if verdict else ""))
+        elif mtype == "nn_mrc_recipe":
+            lines.append(f"- **{st.name}**: loop-trained NN-MRC pairs, validation x5 against the exact inverse F+NS "
+                         + ", ".join(f"seed {p['seed']} {_f(p['validation_score'], 4)} (round {p['best_round']})"
+                                     for p in c.get("pairs", [])))
         elif mtype == "reference":
             lines.append(f"- **{st.name}**: NRMSE of f/g " + "; ".join(
                 f"{k} {_f(v.get('nrmse'))}" for k, v in m.items() if k not in ("train", "early_stop")))

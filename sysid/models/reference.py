@@ -29,6 +29,7 @@ __all__ = [
     "energy_amplitude",
     "energy_amplitude_scalar",
     "fns_force",
+    "fns_law",
     "fns_normalised",
     "fns_normalised_scalar",
     "harmonic_motion",
@@ -61,6 +62,16 @@ def fns_normalised_scalar(x, xdot, amplitude):
     """:func:`fns_normalised` for one sample (compiled; ``sgn(0) = 0`` as :func:`numpy.sign`) [m]."""
     sg = 1.0 if xdot > 0.0 else (-1.0 if xdot < 0.0 else 0.0)
     return 0.5 * (amplitude * sg - x)
+
+
+def fns_law(x, xdot, omega: float) -> np.ndarray:
+    """The F+NS law as the loop realises it: :func:`fns_normalised` with the energy amplitude
+    :func:`energy_amplitude` at ``omega`` [rad/s] (the frame's first mode) [m].
+
+    The one law of the toolkit: the reference network's training target, the force the exact-inverse and ideal
+    F+NS controllers track, the law deviation of the closed-loop checks and the card's frequency table.
+    """
+    return fns_normalised(x, xdot, energy_amplitude(x, xdot, omega))
 
 
 def fns_force(x, xdot, amplitude, g: float) -> np.ndarray:

@@ -22,7 +22,7 @@ import numpy as np
 
 from sysid._io import atomic_dir
 from sysid.metrics import regression_metrics
-from sysid.models.reference import harmonic_motion, modulated_motion
+from sysid.models.reference import fns_law, harmonic_motion, modulated_motion
 from sysid.train.narx import NARXRegressor
 
 __all__ = ["evaluate_reference", "fit_reference", "make_reference_model", "random_harmonic",
@@ -38,8 +38,15 @@ def training_motion(f1: float, *, amplitudes: Sequence[float] = (1e-3, 2.5e-3, 4
         for r in ratios:
             d = harmonic_motion(a, r * f1, fs=fs, cycles=cycles, phase=0.0)
             d["name"] = f"A{a * 1e3:g}mm_f{r:g}f1"
-            out.append(d)
+            out.append(_law_target(d, f1))
     return out
+
+
+def _law_target(d: dict[str, Any], f1: float) -> dict[str, Any]:
+    """The record with its target replaced by the law the loop realises: the energy amplitude at the first mode
+    (:func:`sysid.models.reference.fns_law`), not the record's true amplitude, which the loop cannot know."""
+    d["f"] = fns_law(d["x"], d["v"], 2 * np.pi * f1)
+    return d
 
 
 def random_harmonic(f1: float, n: int, *, amplitude_range=(1e-3, 10e-3), ratio_range=(0.8, 1.4), cycles=1.0,
@@ -52,7 +59,7 @@ def random_harmonic(f1: float, n: int, *, amplitude_range=(1e-3, 10e-3), ratio_r
         r = rng.uniform(*ratio_range)
         d = harmonic_motion(a, r * f1, fs=fs, cycles=cycles, phase=rng.uniform(0, 2 * np.pi))
         d["name"] = f"{prefix}_A{a * 1e3:.2f}mm_f{r:.3f}f1"
-        out.append(d)
+        out.append(_law_target(d, f1))
     return out
 
 
@@ -63,12 +70,12 @@ def verification_motion(f1: float, *, fs: float = 1000.0, seed: int = 1) -> dict
     for a, r in [(1.7e-3, 0.85), (3.3e-3, 1.05), (5.1e-3, 1.15), (7.3e-3, 1.25), (9.1e-3, 0.95), (4.6e-3, 1.35)]:
         d = harmonic_motion(a, r * f1, fs=fs, cycles=3.0, phase=rng.uniform(0, 2 * np.pi))
         d["name"] = f"offgrid_A{a * 1e3:g}mm_f{r:g}f1"
-        harm.append(d)
+        harm.append(_law_target(d, f1))
     mod = []
     for j, (a, r) in enumerate([(5e-3, 1.0), (6e-3, 1.2)]):
         d = modulated_motion(a, r * f1, mod_frequency=0.1 * f1, depth=0.5, fs=fs, duration=10.0, seed=seed + j)
         d["name"] = f"modulated_A{a * 1e3:g}mm_f{r:g}f1"
-        mod.append(d)
+        mod.append(_law_target(d, f1))
     return {"off-grid harmonic": harm, "amplitude-modulated": mod}
 
 
@@ -138,12 +145,14 @@ def reference_frequency_response(model, f1: float, amplitude: float = 5e-3,
                                  fs: float = 1000.0) -> list[dict[str, float]]:
     """Equivalent gain and phase of the network's force vs the ideal F+NS law at several frequencies.
 
-    For steady harmonic motion the first-harmonic ratio F1/X1 of the ideal law is ``H = -1/2 + 2i/pi``
-    (normalised by g). The rows give |H_nn|, phase and NRMSE against the ideal force.
+    The law is the one the loop realises (:func:`sysid.models.reference.fns_law`, energy amplitude at ``f1``):
+    at ``f1`` its first-harmonic ratio F1/X1 is ``H = -1/2 + 2i/pi`` (normalised by g); away from ``f1`` the
+    amplitude estimate ripples and ``|H_law|`` differs. The rows give |H| and phase of the network and of the
+    law, and the network's NRMSE against the law.
     """
     rows = []
     for r in ratios:
-        d = harmonic_motion(amplitude, r * f1, cycles=3.0, fs=fs)
+        d = _law_target(harmonic_motion(amplitude, r * f1, cycles=3.0, fs=fs), f1)
         p = model.predict({k: d[k] for k in "xvf"}, mode="one-step")
         n_per = int(round(fs / (r * f1)))
         sl = slice(d["x"].size - 2 * n_per, d["x"].size)
@@ -151,11 +160,28 @@ def reference_frequency_response(model, f1: float, amplitude: float = 5e-3,
         t = d["t"][sl]
         basis = np.exp(-1j * w * t)
         X1 = np.sum(d["x"][sl] * basis)
-        F1 = np.sum(p[sl] * basis)
-        H = F1 / X1
+        H = np.sum(p[sl] * basis) / X1
+        H_law = np.sum(d["f"][sl] * basis) / X1
         rows.append({"ratio": r, "frequency_hz": r * f1, "abs_H": float(abs(H)),
-                     "phase_deg": float(np.degrees(np.angle(H))), "nrmse": regression_metrics(d["f"], p)["nrmse"]})
+                     "phase_deg": float(np.degrees(np.angle(H))), "abs_H_law": float(abs(H_law)),
+                     "phase_law_deg": float(np.degrees(np.angle(H_law))),
+                     "nrmse": regression_metrics(d["f"], p)["nrmse"]})
     return rows
+
+
+#: what the card's frequency table shows
+FREQUENCY_TEXT = ("Equivalent first-harmonic transfer function at 5 mm amplitude of the network and of the law it "
+                  "learns (F+NS with the energy amplitude at f1: |H| = 0.8095, phase 128.15 deg at f1; the amplitude "
+                  "estimate ripples away from f1). The damped structure responds at about 1.1-1.25 f1.")
+
+
+def frequency_table(rows: Sequence[dict[str, float]]) -> str:
+    """The markdown table of :func:`reference_frequency_response`."""
+    from sysid.report import md_table
+
+    return md_table(["f / f1", "f [Hz]", "|H_nn|", "phase [deg]", "|H_law|", "phase law [deg]", "NRMSE vs law"],
+                    [(r["ratio"], r["frequency_hz"], r["abs_H"], r["phase_deg"], r["abs_H_law"], r["phase_law_deg"],
+                      r["nrmse"]) for r in rows])
 
 
 def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Sequence[float] = (
@@ -210,7 +236,7 @@ def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Seq
         reference_figures,
         search_section,
     )
-    from sysid.report import md_table, provenance, write_card
+    from sysid.report import provenance, write_card
 
     if f1 is None:
         from sysid.control import reference_frame
@@ -235,7 +261,8 @@ def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Seq
     extra = {"f1_hz": f1, "f1_source": f1_src, "training_grid": {"amplitudes_m": amps, "ratios": ratios},
              "per_record": rows, "frequency_response": fr,
              "fs_hz": round(float(1.0 / (train[0]["t"][1] - train[0]["t"][0])), 6),
-             "target": "f_ref / g = (Ahat sgn(xdot) - x) / 2 [m]; multiply by the calibrated gain g [N/m]"}
+             "target": ("f_ref / g = (Ahat sgn(xdot) - x) / 2 [m], Ahat = sqrt(x^2 + (xdot / omega1)^2) (energy "
+                        "amplitude at the first mode); multiply by the calibrated gain g [N/m]")}
     if search is not None:
         extra["search"] = search.summary
     closed = None
@@ -249,8 +276,7 @@ def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Seq
     with atomic_dir(out) as tmp:
         model.save(tmp)
         figs = reference_figures(tmp, model, ver)
-        fr_md = md_table(["f / f1", "f [Hz]", "|H_nn|", "phase [deg]", "NRMSE vs ideal"],
-                         [(r["ratio"], r["frequency_hz"], r["abs_H"], r["phase_deg"], r["nrmse"]) for r in fr])
+        fr_md = frequency_table(fr)
         sections = network_sections(
             model, card, figs,
             intended=f"Reference controller of NN-MRC (paper section 3.2): reproduces the force of an ideal "
@@ -260,9 +286,7 @@ def train_reference(out: str | Path, *, f1: float | None = None, amplitudes: Seq
                      f"({min(ratios):g}-{max(ratios):g} f1, f1 = {f1:.4f} Hz: {f1_src}).",
             extra_sections=[(
                 "Behaviour across frequency",
-                "Equivalent first-harmonic transfer function of the network at 5 mm amplitude; the ideal law "
-                "has |H| = 0.8095 and phase 128.15 deg at every frequency. The damped structure responds at "
-                "about 1.1-1.25 f1.\n\n" + fr_md,
+                FREQUENCY_TEXT + "\n\n" + fr_md,
             )] + ([("Closed loop", reference_closed_loop_md(closed))] if closed is not None else [])
             + search_section(search, tmp),
         )

@@ -1,0 +1,330 @@
+"""Loop-trained NN-MRC: both networks trained on the states the closed loop visits (data aggregation).
+
+The paper trains the reference network on clean harmonic motion and the inverse network on test records,
+then puts them in a loop where neither input distribution holds: the loop's motion has rippled reversals,
+and the inverse network's force input is the *desired* force, often below the damper's 0 A force or above its
+reach. This module trains them where they are used, by dataset aggregation (DAgger; Ross, Gordon and Bagnell
+2011):
+
+1. **Round 0, the expert's states.** The model-based controller the networks stand for, the exact Bouc-Wen
+   inverse of the plant card tracking the F+NS law (:class:`~sysid.control.controllers.ExactInverseFNS`), runs
+   the frame on the *training excitations* (below) for each F+NS gain; its recorded states are labelled and
+   both networks trained on them (plus, for coverage, a harmonic grid for the reference network and records
+   simulated from the plant card under a random command for the inverse network).
+2. **Rounds 1, 2, ...** NN-MRC with the current networks runs the same excitations; the states *it* meets are
+   labelled, added to the data, and both networks retrained from their seed on everything gathered so far.
+3. Each round is scored on the **validation excitations** of :mod:`sysid.design.validation` (their own
+   harmonics and seeds): the mean over the random validation records of ``x5(NN-MRC) / x5(exact inverse
+   F+NS)``. The round with the best score is kept; aggregation stops after ``rounds``, or after ``patience``
+   rounds in a row that do not improve it by ``min_gain``.
+
+Labels, at every recorded sample ``k`` of a run (the damper's displacement ``x``, velocity ``v``, Bouc-Wen
+state ``z`` (and ``y`` of a Spencer plant) and the desired force ``f_des`` the loop asked for):
+
+* reference network: the F+NS law at that state, ``(Ahat sgn(v) - x) / 2`` with the energy amplitude
+  ``Ahat = sqrt(x^2 + (v / omega1)^2)`` (:func:`sysid.models.reference.fns_law`): the same function the
+  exact-inverse and ideal controllers realise, the law deviation measures and the card's frequency table uses;
+* inverse network: the command the exact inverse of the plant card gives for ``f_des`` at that state
+  (:func:`sysid.control.kernel_plant.exact_inverse_current`), clipped to the command range, and the bottom of
+  the range where ``f_des`` is not dissipative (the loop's passivity rule); its force lags read the past
+  desired forces (``force history = desired``), so the network's inputs in training are exactly those it
+  reads in the loop and no inner loop through the measured force can oscillate.
+
+Training, validation and acceptance excitations are disjoint: the training harmonics lie at their own
+frequency ratios and amplitudes (:data:`TRAINING_RATIOS`, :data:`TRAINING_ACCELS`), the random and
+earthquake-like records at their own seeds (:data:`TRAINING_SEEDS`, from 201; validation uses 101-104, the
+evaluation 0-4 and refuses both).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from sysid._errors import DataError
+from sysid.control.calibration import calibrate
+from sysid.control.controllers import NNMRC, ExactInverseFNS
+from sysid.control.excitation import PAPER_BASE_DISPLACEMENT, PAPER_OMEGA, earthquake_suite, kanai_tajimi, sweep
+from sysid.control.kernel_plant import exact_inverse_current
+from sysid.control.policy import policy_from_narx, with_force_history
+from sysid.control.simulate import ClosedLoop, harmonic_scenario, random_scenario
+from sysid.models.reference import fns_law
+from sysid.networks.reference import make_reference_model, training_motion
+from sysid.train import LMOptions, NARXRegressor
+
+INVERSE_INPUTS = ("x", "v", "f", "f_meas")
+
+__all__ = ["LoopTraining", "LoopTrainingResult", "TRAINING_ACCELS", "TRAINING_RATIOS", "TRAINING_SEEDS",
+           "inverse_labels", "reference_labels", "training_excitations"]
+
+#: frequency ratios omega / omega1 of the training harmonics: inside the band the damped frame responds in, off
+#: every sweep point of the evaluation (0.8-1.4 f1 in steps of 0.025) and away from the validation ratios
+TRAINING_RATIOS = (0.812, 0.862, 0.937, 1.037, 1.163, 1.288, 1.388)
+#: their base-acceleration amplitudes as multiples of the paper's (the evaluation uses 1.0)
+TRAINING_ACCELS = (0.7, 1.3)
+#: seeds of the training random records (one per intensity) and of the earthquake-like records (validation:
+#: 101-104; evaluation: 0-4, 1000+ and 2000+, and it refuses these)
+TRAINING_SEEDS = (201, 202, 203, 251)
+
+
+def training_excitations(omega1: float, *, dt: float, random_rms: Sequence[float] = (0.15, 0.3, 0.6),
+                         pgas: Sequence[float] = (0.5, 1.0), random_duration: float = 30.0,
+                         earthquake_duration: float = 20.0) -> tuple[list[Any], list[Any]]:
+    """The training excitations: harmonics (:data:`TRAINING_RATIOS` x :data:`TRAINING_ACCELS`), Kanai-Tajimi
+    random records at ``random_rms`` [m/s^2] (at most three) and earthquake-like records at ``pgas`` [m/s^2],
+    with the seeds :data:`TRAINING_SEEDS`. Returns ``(harmonics, sampled)``."""
+    if len(random_rms) > len(TRAINING_SEEDS) - 1:
+        raise DataError(f"at most {len(TRAINING_SEEDS) - 1} training random intensities (one seed each)")
+    a0 = PAPER_OMEGA**2 * PAPER_BASE_DISPLACEMENT
+    harm = [h for s in TRAINING_ACCELS for h in sweep(omega1, TRAINING_RATIOS, accel=s * a0)]
+    rand = [kanai_tajimi(random_duration, dt, seed=TRAINING_SEEDS[j], rms=r) for j, r in enumerate(random_rms)]
+    eq = earthquake_suite(omega1, pgas, [TRAINING_SEEDS[-1]], duration=earthquake_duration, dt=dt)
+    return harm, rand + eq
+
+
+@nb.njit(cache=True)
+def _inverse_labels(dkind, dpar, z, y, x, v, fd, lo, hi):
+    out = np.empty(x.size)
+    for k in range(x.size):
+        if fd[k] * v[k] < 0.0:
+            out[k] = lo
+        else:
+            out[k] = exact_inverse_current(dkind, dpar, z[k], y[k], x[k], v[k], fd[k], lo, hi)
+    return out
+
+
+def inverse_labels(loop: ClosedLoop, response: Any) -> np.ndarray:
+    """The exact-inverse command [A] for each recorded desired force at the recorded damper state (module
+    docstring), clipped to the plant's command range."""
+    R = response
+    y = R.y if R.y is not None else np.zeros_like(R.z)
+    return _inverse_labels(int(loop.plant.kind), loop._dpar, R.z, y, R.damper_x, R.damper_v, R.force_des,
+                           float(loop.plant.off), float(loop.plant.on))
+
+
+def reference_labels(response: Any, omega1: float) -> np.ndarray:
+    """The gain-normalised F+NS law [m] at each recorded damper state (:func:`sysid.models.reference.fns_law`)."""
+    return fns_law(response.damper_x, response.damper_v, omega1)
+
+
+@dataclass
+class LoopTrainingResult:
+    """What :meth:`LoopTraining.fit` found: the kept networks and one row per round."""
+
+    reference: Any
+    inverse: Any
+    best_round: int
+    rounds: list[dict[str, Any]] = field(default_factory=list)
+    stop_reason: str = ""
+
+
+@dataclass
+class LoopTraining:
+    """Train NN-MRC's two networks on the states the loop visits (module docstring).
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The frame with the plant card (the identified damper) at the controller rate.
+    validation : InverseValidation
+        The validation excitations that score each round (:class:`sysid.design.validation.InverseValidation` on
+        the same frame and plant).
+    rounds : int
+        Aggregation rounds after round 0.
+    min_gain : float
+        A round improves on the best so far when it lowers the validation score by this fraction.
+    patience : int
+        Aggregation stops after this many rounds in a row without an improvement (one round's states are often
+        worse than the next's: DAgger's guarantee is for the best of several rounds, not for each).
+    ref_lags, ref_lag_step, ref_hidden : int, int, tuple
+        Reference network: lags ``0..ref_lags`` of ``x``, ``v`` spaced ``ref_lag_step`` samples.
+    inv_lags, inv_hidden : int, tuple
+        Inverse network: lags ``0..inv_lags`` of ``|v|``, ``|f|``.
+    epochs, stride : int
+        LM epoch cap and the stride of the training rows.
+    seed : int
+    n_synthetic : int
+        Records simulated from the plant card under a random command added to the inverse data (coverage).
+    """
+
+    loop: ClosedLoop
+    validation: Any
+    rounds: int = 2
+    min_gain: float = 0.005
+    patience: int = 2
+    ref_lags: int = 5
+    ref_lag_step: int = 1
+    ref_hidden: tuple[int, ...] = (10, 10)
+    inv_lags: dict = field(default_factory=lambda: {"v": [0, 1], "f": [0], "f_meas": [1], "i": [1]})
+    inv_transforms: dict = field(default_factory=dict)
+    inv_hidden: tuple[int, ...] = (10,)
+    epochs: int = 300
+    stride: int = 10
+    ref_stride: int = 40
+    gain: str = "formula"
+    seed: int = 0
+    n_synthetic: int = 4
+    n_transient: int = 15
+    n_measure: int = 4
+    threads: int | None = None
+    say: Callable[[str], None] = field(default=lambda s: None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.rounds < 0:
+            raise DataError(f"rounds = {self.rounds}: give 0 or more aggregation rounds")
+        if self.gain not in ("formula", "exact"):
+            raise DataError(f"gain must be 'formula' or 'exact', got {self.gain!r}")
+        cal = calibrate(self.loop.frame)
+        self.gains = (float(cal.g_opt_formula if self.gain == "formula" else cal.g_opt_exact),)
+        self.harm, self.sampled = training_excitations(self.loop.omega1, dt=self.loop.dt)
+
+    # ------------------------------------------------------------------ data
+    def _scenarios(self, make: Callable[[float], Any]) -> list[Any]:
+        scs = []
+        for g in self.gains:
+            ctl = make(g)
+            scs += [harmonic_scenario(ctl, e, n_transient=self.n_transient, n_measure=self.n_measure, record=True)
+                    for e in self.harm]
+            scs += [random_scenario(ctl, e, t_transient=0.0, record=True) for e in self.sampled]
+        return scs
+
+    def _gather(self, make: Callable[[float], Any]) -> tuple[list[dict], list[dict], dict[str, float]]:
+        """Run the training excitations with the controller ``make(g)`` and label the states it met."""
+        res = self.loop.run(self._scenarios(make), threads=self.threads)
+        ref, inv = [], []
+        e_track = e_law = s_des = s_law = 0.0
+        n = 0
+        for r, sc in zip(res, self._scenarios(make), strict=True):
+            R = r.response
+            law = reference_labels(R, self.loop.omega1)
+            ref.append({"x": R.damper_x, "v": R.damper_v, "f": law})
+            inv.append({"x": R.damper_x, "v": R.damper_v, "f": R.force_des, "f_meas": R.force,
+                        "i": inverse_labels(self.loop, R)})
+            g = sc.controller.g
+            e_track += float(np.sum((R.force - R.force_des) ** 2))
+            e_law += float(np.sum((R.force_des - g * law) ** 2))
+            s_des += float(np.sum(R.force_des**2))
+            s_law += float(np.sum((g * law) ** 2))
+            n += R.force.size
+        stats = {"samples": int(n), "force_tracking_error": math.sqrt(e_track / max(s_des, 1e-300)),
+                 "law_deviation": math.sqrt(e_law / max(s_law, 1e-300))}
+        return ref, inv, stats
+
+    def _base(self) -> tuple[list[dict], list[dict]]:
+        """Coverage data of round 0: the harmonic grid (energy-law targets) and plant-simulated records."""
+        from sysid.networks.inverse import synthetic_records
+
+        f1 = self.loop.omega1 / (2 * math.pi)
+        grid = training_motion(f1, cycles=1.0, fs=1.0 / self.loop.dt)
+        ref = [{"x": d["x"], "v": d["v"], "f": fns_law(d["x"], d["v"], self.loop.omega1)} for d in grid]
+        lo, hi = float(self.loop.plant.off), float(self.loop.plant.on)
+        inv = []
+        if self.n_synthetic:
+            recs = synthetic_records(self.loop.damper, (lo, hi), fs=1.0 / self.loop.dt, stroke=self._stroke,
+                                     velocity=self._velocity, n_records=self.n_synthetic, duration=10.0,
+                                     seed=self.seed)
+            inv = [{"x": r.x, "v": r.v, "f": r.f, "f_meas": r.f, "i": r.i} for r in recs]
+        return ref, inv
+
+    # ------------------------------------------------------------------ networks
+    def _lm(self) -> LMOptions:
+        return LMOptions(epochs=self.epochs, max_fail=None, patience=20, tol=1e-4)
+
+    def _train(self, ref_data: list[dict], inv_data: list[dict]) -> tuple[Any, Any]:
+        ref = make_reference_model(lags=self.ref_lags, lag_step=self.ref_lag_step, hidden=self.ref_hidden,
+                                   seed=self.seed, lm=self._lm(), sample_stride=self.ref_stride, normalize="minmax")
+        ref.fit(ref_data)
+        names = [k for k in INVERSE_INPUTS if k in self.inv_lags]
+        units = {"x": "m", "v": "m/s", "f": "N", "f_meas": "N", "i": self.loop.plant.command_unit}
+        inv = NARXRegressor(inputs=names, output="i",
+                            lags=dict(self.inv_lags), transforms=dict(self.inv_transforms), hidden=self.inv_hidden,
+                            clip=(float(self.loop.plant.off), float(self.loop.plant.on)),
+                            units={k: units[k] for k in [*names, "i"]},
+                            seed=self.seed, lm=self._lm(), sample_stride=self.stride, normalize="minmax")
+        inv.fit([{k: d[k] for k in [*inv.inputs, "i"]} for d in inv_data])
+        return ref, inv
+
+    def policies(self, ref: Any, inv: Any) -> tuple[Any, Any]:
+        """The two networks as loop policies (the inverse reading the desired-force history)."""
+        dt = self.loop.dt
+        pi = policy_from_narx(inv, name="inverse", dt=dt)
+        return policy_from_narx(ref, name="reference", dt=dt), (pi if "f_meas" in inv.inputs else
+                                                                 with_force_history(pi, "desired"))
+
+    def nn_mrc(self, ref: Any, inv: Any) -> Callable[[float], NNMRC]:
+        pr, pi = self.policies(ref, inv)
+        return lambda g: NNMRC(g=g, reference_policy=pr, inverse_policy=pi)
+
+    # ------------------------------------------------------------------ the recipe
+    def fit(self) -> LoopTrainingResult:
+        """Round 0 on the expert's states, then aggregation rounds while the validation score improves."""
+        t0 = time.perf_counter()
+        ref_data, inv_data, stats = self._gather(lambda g: ExactInverseFNS(g=g))
+        self._stroke = max(float(np.abs(d["x"]).max()) for d in ref_data)
+        self._velocity = max(float(np.abs(d["v"]).max()) for d in ref_data)
+        base_ref, base_inv = self._base()
+        ref_data, inv_data = base_ref + ref_data, base_inv + inv_data
+        best: tuple[float, int, Any, Any, int, int] | None = None
+        stale = 0
+        rows: list[dict[str, Any]] = []
+        stop = f"the round cap ({self.rounds} aggregation rounds)"
+        for k in range(self.rounds + 1):
+            ref, inv = self._train(ref_data, inv_data)
+            pr, pi = self.policies(ref, inv)
+            score = self.validation.evaluate_pair(pr, pi)
+            row = {"round": k, "states_from": "exact inverse F+NS (expert)" if k == 0 else f"NN-MRC of round {k - 1}",
+                   "added_samples": stats["samples"], "total_ref_samples": _n(ref_data),
+                   "total_inv_samples": _n(inv_data), "score": score["score"], "max_ratio": score["max_ratio"],
+                   "validation": score, "reference_training": ref.result_.summary(),
+                   "inverse_training": inv.result_.summary()}
+            rows.append(row)
+            if best is None or score["score"] < best[0] * (1 - self.min_gain):
+                best = (score["score"], k, ref, inv, len(ref_data), len(inv_data))
+                stale = 0
+            else:
+                stale += 1
+            more = k < self.rounds
+            if more and stale >= self.patience:
+                stop = (f"{stale} rounds in a row did not lower the validation score by {100 * self.min_gain:g}% "
+                        f"(rounds {k - stale + 1}-{k})")
+                more = False
+            # the states this round's networks visit: the next round's data, and the round's loop measures
+            r_new, i_new, stats = self._gather(self.nn_mrc(ref, inv))
+            row.update(law_deviation=stats["law_deviation"], force_tracking_error=stats["force_tracking_error"],
+                       seconds=time.perf_counter() - t0)
+            self.say(f"round {k}: score {score['score']:.4f} (worst {score['max_ratio']:.4f}), law deviation "
+                     f"{stats['law_deviation']:.3f}, tracking error {stats['force_tracking_error']:.3f}, "
+                     f"{row['total_inv_samples']} samples, {row['seconds']:.0f} s")
+            if not more:
+                break
+            ref_data, inv_data = ref_data + r_new, inv_data + i_new
+        assert best is not None
+        self.data_ = {"reference": ref_data[:best[4]], "inverse": inv_data[:best[5]]}
+        return LoopTrainingResult(reference=best[2], inverse=best[3], best_round=best[1], rounds=rows,
+                                  stop_reason=stop)
+
+    def force_history(self, inv: Any) -> str:
+        """What the inverse network's force lags read in the loop: ``"measured"`` when it reads ``f_meas``."""
+        return "measured" if "f_meas" in inv.inputs else "desired"
+
+    def excitation_labels(self) -> list[str]:
+        """The training excitations in words (the cards list them)."""
+        out = [f"harmonic {e.omega / self.loop.omega1:.3f} f1 at {e.amplitude:.3g} m/s^2" for e in self.harm]
+        return out + [f"{e.name} ({e.duration:g} s, RMS {float(np.sqrt(np.mean(np.square(e.ag)))):.3g} m/s^2)"
+                      for e in self.sampled]
+
+    def config(self) -> dict[str, Any]:
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("loop", "validation", "say",
+                                                                                   "threads")}
+        d["gains_n_per_m"] = list(self.gains)
+        return d
+
+
+def _n(data: list[dict]) -> int:
+    return int(sum(next(iter(d.values())).size for d in data))

@@ -1,0 +1,99 @@
+"""Loop-trained NN-MRC (sysid.design.loop_training): labels, the round logic, disjoint excitations, seeds."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sysid._errors import SysidError
+from sysid.control import reference_frame
+from sysid.control.controllers import ExactInverseFNS
+from sysid.control.excitation import sweep
+from sysid.control.plant import Plant, load_plant
+from sysid.control.simulate import ClosedLoop, harmonic_scenario
+from sysid.design.loop_training import (
+    TRAINING_RATIOS,
+    TRAINING_SEEDS,
+    LoopTraining,
+    inverse_labels,
+    reference_labels,
+    training_excitations,
+)
+from sysid.design.validation import VALIDATION_RATIOS, VALIDATION_SEEDS, InverseValidation
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _expert_run(plant):
+    from sysid.control import calibrate
+    from sysid.control.frames import resolve_frame
+
+    frame = resolve_frame("reference" if plant.source == "table1" else "scaled", plant)[0]
+    loop = ClosedLoop(frame, plant)
+    g = float(calibrate(frame).g_opt_formula)
+    exc = sweep(loop.omega1, [1.1])[0]
+    r = loop.run([harmonic_scenario(ExactInverseFNS(g=g), exc, n_transient=3, n_measure=2, record=True)])[0]
+    return loop, g, r.response
+
+
+@pytest.mark.parametrize("plant", ["table1", "utfsm"])
+def test_labels_are_the_expert_commands_and_the_law_it_tracks(plant):
+    """Run the exact inverse tracking F+NS and relabel its own states: the inverse labels must be the commands it
+    sent (same function, same state, same clip: to rounding) and the reference labels the force over the gain it
+    asked for (the kernel's law and fns_law are one law). Classic Table 1 and the committed Spencer card."""
+    p = Plant.table1() if plant == "table1" else load_plant(ROOT / "reports" / "bouc-wen-utfsm_mts")
+    loop, g, R = _expert_run(p)
+    lab = inverse_labels(loop, R)
+    assert R.current.size > 1000 and np.ptp(R.current) > 0.1 * (p.on - p.off)  # the command moves
+    np.testing.assert_allclose(lab, R.current, rtol=0, atol=1e-9 * p.on)
+    np.testing.assert_allclose(g * reference_labels(R, loop.omega1), R.force_des, rtol=1e-12, atol=1e-12)
+
+
+def test_training_excitations_are_disjoint_from_validation_and_evaluation():
+    """The training harmonics lie off every validation ratio and every sweep point of the evaluation (0.8-1.4 f1
+    in steps of 0.025 for the full sweep, 0.05 for the quick one) and off the harmonic case's 0.974; the training
+    seeds are not the validation seeds, and the evaluation refuses them."""
+    from sysid.evaluate.protocol import EvalConfig, acceptance_frequency_ratios
+
+    used = set(acceptance_frequency_ratios()) | set(VALIDATION_RATIOS)
+    for r in TRAINING_RATIOS:
+        assert min(abs(r - u) for u in used) > 5e-3, r
+    assert not set(TRAINING_SEEDS) & set(VALIDATION_SEEDS)
+    harm, sampled = training_excitations(7.0, dt=1e-3)
+    assert {e.seed for e in sampled} == set(TRAINING_SEEDS)
+    with pytest.raises(SysidError, match="loop-trained networks' training records"):
+        EvalConfig.make(quick=True, seed=200)  # seeds 200-204 hold 201
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    """A tiny recipe on Table 1: one aggregation round, a few epochs (the recipe's logic, not its accuracy)."""
+    loop = ClosedLoop(reference_frame(), Plant.table1())
+    val = InverseValidation(loop.frame, Plant.table1(), ratios=(0.7,), seeds=(101,), random_duration=10.0,
+                            n_transient=5, n_measure=2)
+    make = lambda: LoopTraining(loop, val, rounds=1, min_gain=-1.0, epochs=8, stride=40, ref_stride=80,  # noqa: E731
+                                n_transient=3, n_measure=2, n_synthetic=1, seed=3)
+    return make, make().fit()
+
+
+def test_rounds_aggregate_and_keep_the_best_round(tiny):
+    _, res = tiny
+    rows = res.rounds
+    assert [r["round"] for r in rows] == [0, 1]
+    assert rows[0]["states_from"].startswith("exact inverse") and rows[1]["states_from"] == "NN-MRC of round 0"
+    # round 1 trains on everything round 0 had plus the states NN-MRC of round 0 met
+    assert rows[1]["total_inv_samples"] == rows[0]["total_inv_samples"] + rows[1]["added_samples"]
+    assert res.best_round == int(np.argmin([r["score"] for r in rows]))
+    for r in rows:
+        assert r["reference_training"]["stop_reason"] and r["inverse_training"]["stop_reason"]
+        assert np.isfinite(r["law_deviation"]) and np.isfinite(r["force_tracking_error"])
+
+
+def test_same_seed_same_networks(tiny):
+    make, res = tiny
+    again = make().fit()
+    for a, b in ((res.reference, again.reference), (res.inverse, again.inverse)):
+        for (Wa, ba), (Wb, bb) in zip(a.weights_, b.weights_, strict=True):
+            np.testing.assert_array_equal(Wa, Wb)
+            np.testing.assert_array_equal(ba, bb)
+    assert [r["score"] for r in res.rounds] == [r["score"] for r in again.rounds]
