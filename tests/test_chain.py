@@ -112,9 +112,9 @@ def test_main_job_on_one_voltage_record_at_3_khz(tmp_path):
     assert res["protocol"]["command_unit"] == "V"
     assert res["protocol"]["controller_rate_hz"] == pytest.approx(fs, rel=1e-6)
     assert {"nn_mrc", "exact_inverse_fns", "passive_viscous"} <= set(res["harmonic"])
-    inv = json.loads((out / "inverse" / "card.json").read_text())
-    assert inv["verdict"]["status"] in ("fit for control", "not fit for control")
+    inv = json.loads((out / "nn-mrc" / "inverse" / "model" / "card.json").read_text())
     assert inv["fs_hz"] == pytest.approx(fs, rel=1e-6) and inv["units"]["i"] == "V"
+    assert inv["plant"]["command_unit"] == "V" and inv["loop_training"]["rounds"]
     bw = json.loads((out / "bouc-wen" / "card.json").read_text())
     clipped = bw["data_rules"]["records"]["volt"]["clipped"]["i"]
     assert clipped["below"] == int((volt < 0).sum())  # every sample below 0 V was clipped and counted

@@ -27,8 +27,13 @@ from sysid.export.__main__ import main as export_main
 from sysid.export.check import find_cc
 
 ROOT = Path(__file__).resolve().parents[1]
-INV = ROOT / "reports/nn-mrc-rotary_mr/inverse/model"
-REF = ROOT / "reports/nn-mrc-rotary_mr/reference/model"
+# the export is tested on a fixed network pair of the paper's layout (|v|, |f| lags; a reference of x, v lags), kept
+# as test data: the networks of the earlier searched recipe for the Table 1 chain; the loop-trained pair of the
+# committed reports (own-command and measured-force lags) is exported by test_c_exports_the_loop_trained_pair
+INV = ROOT / "tests/data/export_pair/inverse"
+REF = ROOT / "tests/data/export_pair/reference"
+LOOP_INV = ROOT / "reports/nn-mrc-rotary_mr/inverse/model"
+LOOP_REF = ROOT / "reports/nn-mrc-rotary_mr/reference/model"
 # the rotary_mr test record: neither trained on nor used for early stopping or selection (inverse card)
 HELD_OUT = ROOT / "datasets/rotary_mr/validation/random_2.parquet"
 CC = find_cc()
@@ -287,6 +292,24 @@ def test_c_nn_mrc_desired_history_has_no_force_input(closed_loop, tmp_path):
     r = ClosedLoop().simulate(NNMRC(g=g, reference_policy=ref, inverse_policy=alt, i_max=2.0),
                               kanai_tajimi(10.0, seed=8), t_transient=0.0).response
     got = _harness(_compile(tmp_path / "c", tmp_path), {"x": r.damper_x, "v": r.damper_v})
+    assert np.max(np.abs(got - r.current)) <= 1e-9
+
+
+@needs_cc
+def test_c_exports_the_loop_trained_pair(tmp_path):
+    """The committed loop-trained pair, whose inverse network reads the measured force and its own last command,
+    exported to C with its gain from the inverse card reproduces the closed loop's command sample for sample."""
+    from sysid.artefacts import load_policy
+    from sysid.control import NNMRC, ClosedLoop, kanai_tajimi
+
+    inv, ref = load_policy(LOOP_INV, role="inverse"), load_policy(LOOP_REF, role="reference")
+    g = json.loads((LOOP_INV / "card.json").read_text())["closed_loop"]["validation"]["g"]
+    card = export_controller("nn_mrc", "c", tmp_path / "c", inverse=LOOP_INV, reference=LOOP_REF)
+    assert card["controller"]["gain"] == g and card["controller"]["force_history"] == "measured"
+    r = ClosedLoop().simulate(NNMRC(g=g, reference_policy=ref, inverse_policy=inv, i_max=2.0),
+                              kanai_tajimi(10.0, seed=9), t_transient=0.0).response
+    assert np.mean((r.current > 0) & (r.current < 2.0)) > 0.3  # the command moves inside its range
+    got = _harness(_compile(tmp_path / "c", tmp_path), {"x": r.damper_x, "v": r.damper_v, "f_meas": r.force})
     assert np.max(np.abs(got - r.current)) <= 1e-9
 
 

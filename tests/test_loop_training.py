@@ -50,16 +50,20 @@ def test_labels_are_the_expert_commands_and_the_law_it_tracks(plant):
 
 
 def test_training_excitations_are_disjoint_from_validation_and_evaluation():
-    """The training harmonics lie off every validation ratio and every sweep point of the evaluation (0.8-1.4 f1
-    in steps of 0.025 for the full sweep, 0.05 for the quick one) and off the harmonic case's 0.974; the training
-    seeds are not the validation seeds, and the evaluation refuses them."""
+    """No training harmonic is an acceptance case: every acceptance harmonic (the harmonic case, every sweep point)
+    is at the paper's base acceleration and every training one at 0.7 or 1.3 times it; none is at the harmonic
+    case's frequency or at a validation frequency. The training seeds are not the validation seeds, and the
+    evaluation refuses them."""
+    from sysid.control.excitation import PAPER_BASE_DISPLACEMENT, PAPER_OMEGA
     from sysid.evaluate.protocol import EvalConfig, acceptance_frequency_ratios
 
-    used = set(acceptance_frequency_ratios()) | set(VALIDATION_RATIOS)
-    for r in TRAINING_RATIOS:
-        assert min(abs(r - u) for u in used) > 5e-3, r
-    assert not set(TRAINING_SEEDS) & set(VALIDATION_SEEDS)
     harm, sampled = training_excitations(7.0, dt=1e-3)
+    a0 = PAPER_OMEGA**2 * PAPER_BASE_DISPLACEMENT
+    assert len(harm) == 2 * len(TRAINING_RATIOS)
+    assert all(min(abs(e.amplitude / a0 - s) for s in (0.7, 1.3)) < 1e-12 for e in harm)
+    for r in TRAINING_RATIOS:
+        assert min(abs(r - u) for u in (acceptance_frequency_ratios()[0], *VALIDATION_RATIOS)) > 0.03, r
+    assert not set(TRAINING_SEEDS) & set(VALIDATION_SEEDS)
     assert {e.seed for e in sampled} == set(TRAINING_SEEDS)
     with pytest.raises(SysidError, match="loop-trained networks' training records"):
         EvalConfig.make(quick=True, seed=200)  # seeds 200-204 hold 201
@@ -71,7 +75,7 @@ def tiny():
     loop = ClosedLoop(reference_frame(), Plant.table1())
     val = InverseValidation(loop.frame, Plant.table1(), ratios=(0.7,), seeds=(101,), random_duration=10.0,
                             n_transient=5, n_measure=2)
-    make = lambda: LoopTraining(loop, val, rounds=1, min_gain=-1.0, epochs=8, stride=40, ref_stride=80,  # noqa: E731
+    make = lambda: LoopTraining(loop, val, rounds=1, min_gain=0.0, epochs=8, stride=40, ref_stride=80,  # noqa: E731
                                 n_transient=3, n_measure=2, n_synthetic=1, seed=3)
     return make, make().fit()
 
@@ -83,7 +87,7 @@ def test_rounds_aggregate_and_keep_the_best_round(tiny):
     assert rows[0]["states_from"].startswith("exact inverse") and rows[1]["states_from"] == "NN-MRC of round 0"
     # round 1 trains on everything round 0 had plus the states NN-MRC of round 0 met
     assert rows[1]["total_inv_samples"] == rows[0]["total_inv_samples"] + rows[1]["added_samples"]
-    assert res.best_round == int(np.argmin([r["score"] for r in rows]))
+    assert res.best_round == int(np.argmin([r["score"] for r in rows]))  # min_gain 0: strictly lower wins
     for r in rows:
         assert r["reference_training"]["stop_reason"] and r["inverse_training"]["stop_reason"]
         assert np.isfinite(r["law_deviation"]) and np.isfinite(r["force_tracking_error"])

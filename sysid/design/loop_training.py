@@ -63,8 +63,9 @@ INVERSE_INPUTS = ("x", "v", "f", "f_meas")
 __all__ = ["LoopTraining", "LoopTrainingResult", "TRAINING_ACCELS", "TRAINING_RATIOS", "TRAINING_SEEDS",
            "inverse_labels", "reference_labels", "training_excitations"]
 
-#: frequency ratios omega / omega1 of the training harmonics: inside the band the damped frame responds in, off
-#: every sweep point of the evaluation (0.8-1.4 f1 in steps of 0.025) and away from the validation ratios
+#: frequency ratios omega / omega1 of the training harmonics: over the band the damped frame responds in, away
+#: from the harmonic case (0.974 f1) and the validation ratios; they are never an acceptance case, whose harmonics
+#: are all at the paper's base acceleration (:data:`TRAINING_ACCELS`)
 TRAINING_RATIOS = (0.812, 0.862, 0.937, 1.037, 1.163, 1.288, 1.388)
 #: their base-acceleration amplitudes as multiples of the paper's (the evaluation uses 1.0)
 TRAINING_ACCELS = (0.7, 1.3)
@@ -73,16 +74,17 @@ TRAINING_ACCELS = (0.7, 1.3)
 TRAINING_SEEDS = (201, 202, 203, 251)
 
 
-def training_excitations(omega1: float, *, dt: float, random_rms: Sequence[float] = (0.15, 0.3, 0.6),
-                         pgas: Sequence[float] = (0.5, 1.0), random_duration: float = 30.0,
-                         earthquake_duration: float = 20.0) -> tuple[list[Any], list[Any]]:
+def training_excitations(omega1: float, *, dt: float, ratios: Sequence[float] = TRAINING_RATIOS,
+                         random_rms: Sequence[float] = (0.15, 0.3, 0.6), pgas: Sequence[float] = (0.5, 1.0),
+                         random_duration: float = 30.0, earthquake_duration: float = 20.0,
+                         ) -> tuple[list[Any], list[Any]]:
     """The training excitations: harmonics (:data:`TRAINING_RATIOS` x :data:`TRAINING_ACCELS`), Kanai-Tajimi
     random records at ``random_rms`` [m/s^2] (at most three) and earthquake-like records at ``pgas`` [m/s^2],
     with the seeds :data:`TRAINING_SEEDS`. Returns ``(harmonics, sampled)``."""
     if len(random_rms) > len(TRAINING_SEEDS) - 1:
         raise DataError(f"at most {len(TRAINING_SEEDS) - 1} training random intensities (one seed each)")
     a0 = PAPER_OMEGA**2 * PAPER_BASE_DISPLACEMENT
-    harm = [h for s in TRAINING_ACCELS for h in sweep(omega1, TRAINING_RATIOS, accel=s * a0)]
+    harm = [h for s in TRAINING_ACCELS for h in sweep(omega1, ratios, accel=s * a0)]
     rand = [kanai_tajimi(random_duration, dt, seed=TRAINING_SEEDS[j], rms=r) for j, r in enumerate(random_rms)]
     eq = earthquake_suite(omega1, pgas, [TRAINING_SEEDS[-1]], duration=earthquake_duration, dt=dt)
     return harm, rand + eq
@@ -151,6 +153,14 @@ class LoopTraining:
     seed : int
     n_synthetic : int
         Records simulated from the plant card under a random command added to the inverse data (coverage).
+    n_transient, n_measure : int
+        Cycles of each training harmonic from rest (all recorded).
+    ratios, random_rms, pgas : tuple of float
+        The training excitations (:func:`training_excitations`).
+    threads : int, optional
+        numba threads of the loop.
+    say : callable
+        Progress lines.
     """
 
     loop: ClosedLoop
@@ -172,6 +182,9 @@ class LoopTraining:
     n_synthetic: int = 4
     n_transient: int = 15
     n_measure: int = 4
+    ratios: tuple[float, ...] = TRAINING_RATIOS
+    random_rms: tuple[float, ...] = (0.15, 0.3, 0.6)
+    pgas: tuple[float, ...] = (0.5, 1.0)
     threads: int | None = None
     say: Callable[[str], None] = field(default=lambda s: None, repr=False)
 
@@ -182,7 +195,8 @@ class LoopTraining:
             raise DataError(f"gain must be 'formula' or 'exact', got {self.gain!r}")
         cal = calibrate(self.loop.frame)
         self.gains = (float(cal.g_opt_formula if self.gain == "formula" else cal.g_opt_exact),)
-        self.harm, self.sampled = training_excitations(self.loop.omega1, dt=self.loop.dt)
+        self.harm, self.sampled = training_excitations(self.loop.omega1, dt=self.loop.dt, ratios=self.ratios,
+                                                       random_rms=self.random_rms, pgas=self.pgas)
 
     # ------------------------------------------------------------------ data
     def _scenarios(self, make: Callable[[float], Any]) -> list[Any]:

@@ -28,7 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="inverse network: train on every k-th regressor row (default 10; the reference network: 4k)")
     p.add_argument("--fs", type=float, default=None, metavar="HZ",
                    help="controller rate (default: 1000 Hz, or the rate of a card that records its data's rate)")
-    p.add_argument("--quick", action="store_true", help="small budgets: one round, 60 epochs, stride 20")
+    p.add_argument("--quick", action="store_true",
+                   help="small budgets: one round, 60 epochs, stride 20, four training harmonics, two records")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no per-round progress lines")
     p.set_defaults(run=run)
@@ -62,8 +63,10 @@ def run(a: argparse.Namespace) -> int:
 
     def training(seed: int) -> LoopTraining:
         say(f"seed {seed}:")
+        # the quick run: two harmonic frequencies (both amplitudes), one random and one earthquake-like record
+        small = {"ratios": (0.937, 1.163), "random_rms": (0.3,), "pgas": (1.0,)} if a.quick else {}
         return LoopTraining(loop, val, rounds=rounds, epochs=epochs, stride=stride, ref_stride=ref_stride, seed=seed,
-                            say=say)
+                            say=say, **small)
 
     card = train_nn_mrc(a.out, training, seeds, plant_desc=plant.to_dict(), frame_desc=frame_desc)
     print(f"wrote {a.out}: " + "; ".join(f"seed {p['seed']} validation {p['validation_score']:.4f} "
