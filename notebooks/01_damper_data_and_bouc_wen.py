@@ -36,9 +36,14 @@ from sysid.metrics import regression_metrics
 from sysid.report import find_reports
 
 REPORTS = find_reports()
-FITS = {d: REPORTS / d for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts", "bouc-wen-utfsm_mts-per-current")}
+FITS = {d: REPORTS / d for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts")}
 missing = [str(p) for p in FITS.values() if not (p / "card.json").exists()]
 assert not missing, f"reports folder {REPORTS} lacks {missing}: run the pipeline first"
+# the per-current fit of the real damper is descriptive and only the full main job writes it (not --quick)
+if (REPORTS / "bouc-wen-utfsm_mts-per-current" / "card.json").exists():
+    FITS["bouc-wen-utfsm_mts-per-current"] = REPORTS / "bouc-wen-utfsm_mts-per-current"
+else:
+    print("no bouc-wen-utfsm_mts-per-current in this reports folder (the quick main job skips it)")
 cards = {d: json.loads((p / "card.json").read_text()) for d, p in FITS.items()}
 data = {name: load_dataset(name) for name in ("rotary_mr", "utfsm_mts")}
 print("reports:", REPORTS)

@@ -12,6 +12,14 @@ os.environ.setdefault("OMP_NUM_THREADS", "2")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+def pytest_collection_modifyitems(config, items):
+    """With pytest-xdist (``-n 2 --dist loadgroup``, the README's test command) every test that reads the quick
+    main job's reports runs on one worker, so the session fixture :func:`quick_reports` is built once."""
+    for item in items:
+        if "quick_reports" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("quick_reports"))
+
+
 def _pg_bin(name: str) -> str | None:
     for cand in sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"), reverse=True):
         return cand

@@ -14,6 +14,7 @@ from sysid.control.calibration import calibrate, mode1_eigenvalue
 from sysid.control.controllers import (
     NNMRC,
     ClippedOptimal,
+    ClippedOptimalKF,
     ConstantCurrent,
     DecentralisedBangBang,
     ExactInverseFNS,
@@ -331,9 +332,36 @@ def test_modulated_friction_remembers_the_displacement_at_the_last_reversal(loop
 
 def test_fns_desired_force_is_always_dissipative(loop, cal):
     for amp in ("peak", "energy"):
-        R = loop.simulate(IdealFNS(g=cal.g_opt_exact, amplitude=amp), paper_harmonic(), n_transient=5,
-                          n_measure=3).response
+        R = loop.simulate(IdealFNS(g=cal.g_opt_exact, amplitude=amp, stick_slip=False), paper_harmonic(),
+                          n_transient=5, n_measure=3).response
         assert np.all(R.force_des * R.damper_v >= -1e-12)
+
+
+def test_ideal_fns_friction_element_sticks_instead_of_chattering(loop, cal):
+    """The ideal F+NS force with stick-slip: the friction share f + g x / 2 stays within the element's capacity
+    (g/2) Ahat at every sample, changes sign twice per steady cycle (without stick-slip the held force flips at
+    the sample rate around each reversal: measured 174 flips per cycle, a1 3.97 m/s^2 against 0.76), does no
+    measurable negative work (the stick force acts at a velocity of ~0: measured 4e-6 of the dissipated energy),
+    and leaves the law's effect on x5 nearly unchanged (measured 13.81 against 14.15 mm, 2.4%; 5% allowed)."""
+    g, exc = cal.g_opt_formula, paper_harmonic()
+    out = {}
+    for ss in (False, True):
+        r = loop.run([harmonic_scenario(IdealFNS(g=g, stick_slip=ss), exc, n_transient=30, n_measure=5,
+                                        record=True)])[0]
+        R = r.response
+        last = R.time > R.time[-1] - 5 * exc.period
+        share = R.force + 0.5 * g * R.damper_x
+        cap = 0.5 * g * np.sqrt(R.damper_x**2 + (R.damper_v / loop.omega1) ** 2)
+        flips = np.sum(np.diff(np.sign(share[last])) != 0) / 5
+        power = R.force * R.damper_v
+        out[ss] = dict(m=r.metrics(), flips=flips, over=float(np.max(np.abs(share) - cap * (1 + 1e-9))),
+                       neg=float(-power[power < 0].sum() / power[power > 0].sum()))
+    stick, free = out[True], out[False]
+    assert stick["over"] <= 0.0 and free["over"] <= 0.0
+    assert stick["flips"] <= 4 and free["flips"] > 50
+    assert stick["neg"] < 1e-4
+    assert stick["m"]["a1"] < free["m"]["a1"] / 3
+    assert stick["m"]["x5"] == pytest.approx(free["m"]["x5"], rel=0.05)
 
 
 def test_inverse_controllers_give_zero_current_when_fdes_not_dissipative(loop, cal, nets):
@@ -494,3 +522,35 @@ def test_policy_from_the_repository_narx_regressor(tmp_path):
     m.save(tmp_path)
     back = load_policy(tmp_path, role="inverse")
     np.testing.assert_allclose(back.evaluate(pol.lagged_features(rec)), got, rtol=1e-12)
+
+
+def test_kalman_clipped_optimal_runs_the_observer_it_states_and_estimates_the_state(loop):
+    """Clipped-optimal with the Kalman filter (Dyke et al. 1996): the kernel's switching force is ``-K xhat``
+    with ``xhat`` the stated discrete observer run on the recorded accelerations, damper displacement and force
+    (recomputed here in numpy from the controller's own matrices: equal to 1e-9 of the force scale); in the
+    steady harmonic state the estimate follows the true floor displacements (RMS error below 5% of the signal's:
+    measured 0.4-0.6%) and the damper velocity (below 10%: measured 6%); the response stays near the full-state
+    design's (within 10%: measured 2.1% above on x5, the price of estimating)."""
+    exc = paper_harmonic()
+    full = ClippedOptimal.lqr(loop.frame, r=2e-3, weight="top")
+    kf = ClippedOptimalKF.design(loop.frame, r=2e-3, dt=loop.dt, weight="top")
+    res = loop.run([harmonic_scenario(c, exc, n_transient=30, n_measure=5, record=True) for c in (full, kf)])
+    R = res[1].response
+    n = loop.frame.n
+    m2, nu = 2 * n, n + 2
+    Ao = kf.observer[: m2 * m2].reshape(m2, m2)
+    Bo = kf.observer[m2 * m2:].reshape(m2, nu)
+    xh = np.zeros(m2)
+    est, fc = np.empty((R.time.size, m2)), np.empty(R.time.size)
+    for k in range(R.time.size):
+        est[k], fc[k] = xh, -kf.gain @ xh
+        xh = Ao @ xh + Bo @ np.concatenate([[R.force[k]], R.a[k], [R.damper_x[k]]])
+    scale = np.abs(R.force).max()
+    assert np.max(np.abs(fc - R.force_des)) < 1e-9 * scale
+    last = R.time > R.time[-1] - 5 * exc.period
+    for tol, got, true in [(0.05, est[last, j], R.x[last, j]) for j in range(n)] + [(0.1, est[last, n],
+                                                                                      R.damper_v[last])]:
+        assert np.sqrt(np.mean((got - true) ** 2)) < tol * np.sqrt(np.mean(true**2))
+    assert res[1].metrics()["x5"] == pytest.approx(res[0].metrics()["x5"], rel=0.10)
+    with pytest.raises(DataError, match="design it for this frame"):
+        kf.kernel_gain(n + 1, loop.dt)

@@ -33,18 +33,25 @@ def report(nets, tmp_path_factory):
     return res, out
 
 
-def test_registry_entry_off_the_default_set_runs_on_request_and_changes_nothing_else(nets, report):
-    """An opt-in registry entry (the Heaviside F+NS rule) is evaluated with ``include`` and leaves every other
-    controller's results as they are; an unknown key is refused."""
+def test_registry_entry_off_the_default_set_runs_on_request_and_changes_nothing_else(nets, report, monkeypatch):
+    """An opt-in registry entry (here the Heaviside F+NS rule made opt-in) is left out by default, evaluated
+    with ``include``, and leaves every other controller's results as they are; an unknown key is refused."""
+    import dataclasses
+
     from sysid._errors import DataError
+    from sysid.control import registry
     from sysid.control.registry import entries
 
-    assert "heaviside_fns" not in CONTROLLER_KEYS
+    assert "heaviside_fns" in CONTROLLER_KEYS  # a baseline of the default set
     assert CONTROLLER_KEYS == tuple(e.key for e in entries(family="main"))
+    monkeypatch.setattr(registry, "REGISTRY", tuple(dataclasses.replace(e, evaluated=False)
+                                                    if e.key == "heaviside_fns" else e for e in registry.REGISTRY))
+    others = tuple(k for k in CONTROLLER_KEYS if k != "heaviside_fns")
+    assert tuple(e.key for e in entries(family="main")) == others
     res, _ = evaluate(*nets, config=EvalConfig(**TINY), include=("heaviside_fns",))
-    assert tuple(res["harmonic"]) == (*CONTROLLER_KEYS, "heaviside_fns")
+    assert set(res["harmonic"]) == set(CONTROLLER_KEYS)
     for group in ("harmonic", "sweep", "random"):
-        assert {k: v for k, v in res[group].items() if k != "heaviside_fns"} == report[0][group]
+        assert res[group] == report[0][group]
     h = res["harmonic"]["heaviside_fns"]
     assert h["variant"] in ("g_formula", "g_exact") and h["x5"] < res["harmonic"]["passive_off"]["x5"]
     with pytest.raises(DataError, match="no controller"):

@@ -12,7 +12,8 @@ from sysid.fit import main
 @pytest.mark.e2e
 def test_quick_pipeline_writes_every_card_and_index(quick_reports):
     out = quick_reports
-    for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts", "bouc-wen-utfsm_mts-per-current",
+    assert not (out / "bouc-wen-utfsm_mts-per-current").exists()  # descriptive: the full run only
+    for d in ("bouc-wen-rotary_mr", "bouc-wen-utfsm_mts",
               "nn-mrc-rotary_mr/reference/model", "nn-mrc-rotary_mr/inverse/model", "nn-mrc-utfsm_mts/inverse/model"):
         card = json.loads((out / d / "card.json").read_text())
         assert card["model_type"] and card["metrics"], d
@@ -221,6 +222,12 @@ def test_readme_headline_numbers_are_the_committed_results():
         "MR damper at constant current (tuned)": "passive_on", "MR + inverse NN tracking viscous": "mr_viscous",
         "**NN-MRC** (reference NN -> inverse NN -> MR)": "nn_mrc", "ideal friction + negative stiffness": "ideal_fns",
         "MR + exact model inverse tracking F+NS": "exact_inverse_fns", "clipped-optimal (Dyke 1996)": "clipped_optimal",
+        "F+NS by the Heaviside rule (MR on/off, no inverse)": "heaviside_fns",
+        "clipped-optimal on a Kalman estimate (Dyke 1996 sensors)": "clipped_optimal_kf",
+        "Lyapunov control (Leitmann 1994)": "lyapunov",
+        "decentralised bang-bang (McClamroch and Gavin 1995)": "decentralised_bang_bang",
+        "maximum energy dissipation (Jansen and Dyke 2000)": "max_energy_dissipation",
+        "modulated homogeneous friction (Inaudi 1997)": "modulated_friction",
     }
     seen = 0
     for line in text.splitlines():

@@ -21,6 +21,7 @@ from sysid.control.controllers import (
     ConstantCurrent,
     Controller,
     ExactInverseFNS,
+    HeavisideFNS,
     IdealFNS,
     PassiveViscous,
 )
@@ -75,7 +76,8 @@ def controllers(cal, loop, nets):
             "exact_inverse_fns": ExactInverseFNS(g=cal.g_opt_formula),
             "clipped_optimal": ClippedOptimal.lqr(loop.frame, r=3e-3, weight="top"),
             "passive_on": ConstantCurrent(current=1.0, name="passive_on"),
-            "passive_viscous": PassiveViscous(c=cal.c_opt_formula)}
+            "passive_viscous": PassiveViscous(c=cal.c_opt_formula),
+            "heaviside_fns": HeavisideFNS(g=cal.g_opt_formula)}
 
 
 def _same(a, b):

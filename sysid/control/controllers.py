@@ -15,6 +15,8 @@ ExactInverseFNS        F+NS                        MR damper, exact Bouc-Wen inv
 ExactInverseViscous    f = c xdot                  MR damper, exact inverse (diagnostic)
 FNSNNInverse           F+NS                        MR damper, inverse network (diagnostic: inverse-net error)
 ClippedOptimal         f_c = -K s (LQR)            MR damper, on/off i = i_on H((f_c - f) f)  (Dyke 1996)
+ClippedOptimalKF       f_c = -K xhat (LQR + KF)    as ClippedOptimal, s estimated by a Kalman filter from
+                                                   accelerometers, damper displacement and force (Dyke 1996)
 HeavisideFNS           F+NS                        MR damper, on/off i = i_on H((f_des - f) f), no inverse model
 LyapunovControl        f_des = -B^T P s            MR damper, on/off i = i_on H(f_des f)  (Leitmann 1994)
 DecentralisedBangBang  f_des = c (xdot_d + xdot_g)  MR damper, on/off i = i_on H(f_des f)  (McClamroch & Gavin 1995)
@@ -93,6 +95,7 @@ from sysid.control.structure import ShearFrame
 __all__ = [
     "AmplitudeMode",
     "ClippedOptimal",
+    "ClippedOptimalKF",
     "ConstantCurrent",
     "Controller",
     "DecentralisedBangBang",
@@ -162,7 +165,7 @@ _FIELD_CHECKS = {
     "reference_policy": lambda ctl, name, v: _require_policy(ctl.name, name, v),
 }
 _FIELD_SLOTS = {"c": KL.P_C, "g": KL.P_G, "current": KL.P_I, "amplitude": KL.P_AMP, "omega": KL.P_OMEGA,
-                "i_max": KL.P_IMAX, "lag_compensation": KL.P_LAGC}
+                "i_max": KL.P_IMAX, "lag_compensation": KL.P_LAGC, "stick_slip": KL.P_STICK}
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -261,6 +264,11 @@ class Controller:
     def state_gain(self, n_floors: int) -> np.ndarray:
         """State-feedback row ``K`` (length ``2n``) of ``f_c = -K s``; zeros unless LQR."""
         return np.zeros(2 * n_floors)
+
+    def kernel_gain(self, n_floors: int, dt: float) -> np.ndarray:
+        """The kernel's gain row at the controller interval ``dt`` [s]: :meth:`state_gain`, or for an estimator-based
+        law its whole layout (:func:`~sysid.control.kernel_layout.kf_row_length`)."""
+        return self.state_gain(n_floors)
 
     def describe(self, unit: str = "A") -> str:
         """One line for reports; ``unit`` is the plant's command unit (A or V).
@@ -407,11 +415,22 @@ class IdealFNS(_FNSLaw):
 
     ``g = f_m / Ahat`` [N/m]; ``amplitude`` ``"peak"`` or ``"energy"`` (module docstring); ``omega`` the
     frequency of the ``"energy"`` estimate [rad/s], default the frame's first frequency.
+
+    ``stick_slip`` (default True): the friction element ``(g/2) Ahat sgn(xdot)`` sticks as a real friction
+    damper does: at each sample, when the force that stops the damper within the interval needs no more than the
+    element's capacity ``(g/2) Ahat``, that force is held and the damper stays still; else the element slips at
+    its capacity. With ``stick_slip=False`` the law's ``sgn(xdot)`` is held as it is, and at each reversal the
+    held force overshoots and flips sign sample by sample (numerical chatter that shows in the accelerations).
+    Without a computation delay only (with one, the law as it is).
     """
 
+    stick_slip: bool = True
     name: str = "ideal_fns"
     realisation: ClassVar[int] = KL.REAL_FORCE_ZOH
-    description: ClassVar[str] = "ideal F+NS force, g = {g:.0f} N/m, Ahat: {amplitude}"
+    description: ClassVar[str] = "ideal F+NS force, g = {g:.0f} N/m, Ahat: {amplitude}{stick}"
+
+    def _notes(self) -> dict[str, str]:
+        return {"stick": ", stick-slip friction" if self.stick_slip else ", no stick phase"}
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -508,6 +527,9 @@ class ClippedOptimal(_StateFeedback):
         The "off" current [A]; default the bottom of the plant's command range.
     r : float, optional
         Control weight the gain was designed with (for reports).
+    r_reference : float, optional
+        The same design's weight stated for the reference frame, when ``r`` was scaled from it for a frame of
+        another mass (for reports: the variant keys name it).
 
     Notes
     -----
@@ -515,13 +537,14 @@ class ClippedOptimal(_StateFeedback):
     """
 
     r: float | None = None
+    r_reference: float | None = None
     name: str = "clipped_optimal"
     realisation: ClassVar[int] = KL.REAL_MR_CLIPPED
 
     @classmethod
     def lqr(cls, frame: ShearFrame, r: float, *, weight: Literal["energy", "top"] = "energy",
             i_max: float | None = None, i_min: float | None = None,
-            name: str = "clipped_optimal") -> ClippedOptimal:
+            name: str = "clipped_optimal", r_reference: float | None = None) -> ClippedOptimal:
         """Design ``K`` by LQR on the frame with the damper force as input.
 
         Minimises ``integral(s^T Q s + r f^2) dt`` for ``s' = A s + B_f f``.
@@ -537,6 +560,8 @@ class ClippedOptimal(_StateFeedback):
             energy (to keep the design well posed).
         i_max, i_min : float, optional
             "On" and "off" currents [A]; default the top and bottom of the plant's command range.
+        r_reference : float, optional
+            The weight as stated for the reference frame, when ``r`` was scaled from it (reports only).
 
         Returns
         -------
@@ -556,11 +581,97 @@ class ClippedOptimal(_StateFeedback):
         B = ss.B_f[:, None]
         P = sla.solve_continuous_are(ss.A, B, Q, np.array([[r]]))
         K = (B.T @ P / r).ravel()
-        return cls(gain=K, i_max=i_max, i_min=i_min, r=r, name=name)
+        return cls(gain=K, i_max=i_max, i_min=i_min, r=r, name=name, r_reference=r_reference)
 
     def describe(self, unit: str = "A") -> str:
         rr = "" if self.r is None else f", r = {self.r:.3g}"
+        if self.r is not None and self.r_reference is not None and not math.isclose(self.r, self.r_reference):
+            rr += f" ({self.r_reference:g} on the reference frame, scaled by its mass ratio)"
         return f"clipped-optimal (LQR full state{rr}), {self._levels(unit)}"
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ClippedOptimalKF(ClippedOptimal):
+    """Clipped-optimal control as Dyke et al. (1996) built it: the LQR gain acts on the state *estimated* by a
+    steady-state Kalman filter from the sensors a building has, not on the true state.
+
+    Measurements: the absolute accelerations of every floor, the damper displacement ``x_d`` and the damper force
+    ``f`` (which also enters the frame's model as a known input). The filter is designed for the frame's model
+    with the ground acceleration as white process noise of unit intensity and independent white noise on each
+    measurement: ``1 / ratio`` on the accelerations (Dyke's ``gamma = S_gg / S_vv``) and the same noise divided
+    by ``omega1^4`` on the displacement (the same relative level at the first mode). Default ``ratio = 1000``:
+    accelerometer noise of about 3% of the ground motion's amplitude (Dyke's 25 was stated for measurements in
+    scaled volts; in SI units on accelerations it would mean sensors 20% as noisy as the ground motion, and on
+    the reference case the floor-1 velocity estimate then errs by 14% RMS, against 6% at 1000). The
+    continuous observer ``xhat' = A xhat + B_f f + L (y - C xhat - D f)`` is discretised with its inputs held
+    over each controller interval, so the estimate at a sample uses the measurements up to the sample before.
+
+    Parameters
+    ----------
+    gain : array_like, shape (2n,)
+        LQR row ``K`` (as :class:`ClippedOptimal`).
+    observer : array_like
+        ``[Ao (row-major 2n x 2n), Bo (row-major 2n x (n + 2))]`` of the discretised observer on the inputs
+        ``[f, a_1..a_n, x_d]`` (built by :meth:`design`).
+    ratio : float
+        The process-to-measurement noise ratio the filter was designed with (for reports).
+    """
+
+    observer: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    ratio: float | None = None
+    name: str = "clipped_optimal_kf"
+    law: ClassVar[int] = KL.LAW_LQR_KF
+
+    @classmethod
+    def design(cls, frame: ShearFrame, r: float, dt: float, *, ratio: float = 1000.0,
+               weight: Literal["energy", "top"] = "energy", i_max: float | None = None, i_min: float | None = None,
+               r_reference: float | None = None, name: str = "clipped_optimal_kf") -> ClippedOptimalKF:
+        """LQR gain (:meth:`ClippedOptimal.lqr`, same ``r`` and ``weight``) and the Kalman filter of the class
+        docstring at the controller interval ``dt`` [s]."""
+        ratio = _positive("ratio", ratio, "")
+        dt = _positive("dt", dt, " s")
+        base = ClippedOptimal.lqr(frame, r, weight=weight, i_max=i_max, i_min=i_min)
+        ss = frame.state_space()
+        n = frame.n
+        A, Bf, Bg = ss.A, ss.B_f, ss.B_g
+        C = np.vstack([ss.C_abs, np.concatenate([frame.w, np.zeros(n)])[None, :]])
+        D = np.concatenate([ss.D_abs, [0.0]])
+        w1 = float(frame.modal().omega0)
+        V = np.diag(np.concatenate([np.full(n, 1.0 / ratio), [1.0 / (ratio * w1**4)]]))
+        W = np.outer(Bg, Bg)
+        P = sla.solve_continuous_are(A.T, C.T, W, V)
+        L = P @ C.T @ np.linalg.inv(V)
+        Ao_c = A - L @ C
+        Bo_c = np.column_stack([Bf - L @ D, L])
+        m2, nu = 2 * n, n + 2
+        big = np.zeros((m2 + nu, m2 + nu))
+        big[:m2, :m2], big[:m2, m2:] = Ao_c * dt, Bo_c * dt
+        E = sla.expm(big)
+        obs = np.concatenate([E[:m2, :m2].ravel(), E[:m2, m2:].ravel()])
+        return cls(gain=base.gain, observer=obs, ratio=ratio, i_max=i_max, i_min=i_min, r=base.r,
+                   r_reference=r_reference, name=name)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        o = np.asarray(self.observer, dtype=float).ravel()
+        if not np.all(np.isfinite(o)):
+            raise DataError(f"{self.name}: observer contains NaN or inf; redesign it (ClippedOptimalKF.design)")
+        object.__setattr__(self, "observer", o)
+
+    def kernel_gain(self, n_floors: int, dt: float) -> np.ndarray:
+        row = np.concatenate([self.state_gain(n_floors), self.observer])
+        if row.size != KL.kf_row_length(n_floors):
+            raise DataError(f"{self.name}: its observer was designed for another frame; redesign it for this one "
+                            f"(ClippedOptimalKF.design)")
+        return row
+
+    def describe(self, unit: str = "A") -> str:
+        rr = "" if self.r is None else f", r = {self.r:.3g}"
+        if self.r is not None and self.r_reference is not None and not math.isclose(self.r, self.r_reference):
+            rr += f" ({self.r_reference:g} on the reference frame)"
+        kf = "" if self.ratio is None else f", Kalman filter gamma = {self.ratio:g}"
+        return (f"clipped-optimal (LQR on the Kalman estimate from floor accelerations, damper displacement and "
+                f"force{rr}{kf}), {self._levels(unit)}")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

@@ -42,6 +42,7 @@ from sysid.control.kernel_layout import (
     LAW_ABS_VISCOUS,
     LAW_FNS,
     LAW_LQR,
+    LAW_LQR_KF,
     LAW_MHF,
     LAW_REFNN,
     LAW_VISCOUS,
@@ -69,6 +70,7 @@ from sysid.control.kernel_layout import (
     P_LAW,
     P_OMEGA,
     P_REAL,
+    P_STICK,
     R_AG,
     R_F,
     R_FDES,
@@ -261,9 +263,79 @@ def _normal_draws(state, size, channels):
 
 
 # ====================================================================== controller
+@nb.njit(cache=True, inline="always")
+def _stick_slip(n, st, w, A, Bf, Bg, ag, dt, vd, f_slip, f_ns, cap):
+    """The force of an ideal friction element of capacity ``cap`` [N] beside the negative stiffness force
+    ``f_ns`` [N], held over the next interval ``dt`` (zero-order hold).
+
+    ``f_stop`` is the force that brings the damper's relative velocity ``vd`` to zero at the end of the
+    interval (its acceleration ``a0 + b f`` taken constant over it: ``a0`` the frame's without the damper, ``b``
+    the damper force's). The element sticks (force ``f_stop``) when its share ``f_stop - f_ns`` lies within
+    ``+-cap``; else it slips at ``f_ns + cap sgn(f_stop - f_ns)``, which is ``f_slip`` (the law with
+    ``sgn(xdot)``) whenever the velocity is too large to stop within the interval. Without it, a held friction
+    force overshoots every reversal and chatters at the sample rate.
+    """
+    a0 = 0.0
+    b = 0.0
+    for j in range(n):
+        i = n + j
+        acc = Bg[i] * ag
+        for m in range(2 * n):
+            acc += A[i, m] * st[m]
+        a0 += w[j] * acc
+        b += w[j] * Bf[i]
+    if b == 0.0:
+        return f_slip
+    f_stop = -(vd / dt + a0) / b
+    fr = f_stop - f_ns
+    if abs(fr) <= cap:
+        return f_stop
+    return f_ns + (cap if fr > 0.0 else -cap)
+
+
+@nb.njit(cache=True, inline="always")
+def _kalman_lqr(n, st, kg, A, Bf, Bg, ag, ft, xm, fm, kf):
+    """``f_c = -K xhat(k)`` and the observer step ``xhat(k+1) = Ao xhat(k) + Bo u(k)`` (gain row layout:
+    :func:`~sysid.control.kernel_layout.kf_row_length`), ``u = [f_meas, a_1..a_n, x_d]``: the measured damper
+    force, the floors' absolute accelerations (of the true state and force: ideal accelerometers) and the
+    measured damper displacement."""
+    m2 = 2 * n
+    nu = n + 2
+    fc = 0.0
+    for j in range(m2):
+        fc -= kg[j] * kf[j]
+    u = kf[2 * m2:2 * m2 + nu]
+    u[0] = fm
+    for j in range(n):
+        i = n + j
+        acc = Bf[i] * ft + (Bg[i] + 1.0) * ag
+        for m in range(m2):
+            acc += A[i, m] * st[m]
+        u[1 + j] = acc
+    u[n + 1] = xm
+    oA = m2
+    oB = m2 + m2 * m2
+    for i in range(m2):
+        v = 0.0
+        for j in range(m2):
+            v += kg[oA + i * m2 + j] * kf[j]
+        for j in range(nu):
+            v += kg[oB + i * nu + j] * u[j]
+        kf[m2 + i] = v
+    for i in range(m2):
+        kf[i] = kf[m2 + i]
+    return fc
+
+
 @nb.njit(cache=True)
-def control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb, dplant, meas, noisy, cbuf, delay):
+def control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb, dplant, meas, noisy, cbuf, delay,
+                 A, Bf, Bg, ag, kf):
     """Controller at sample k: measure, update the amplitude estimate, compute f_des and the command.
+
+    ``A``, ``Bf``, ``Bg`` are the frame's state-space rows and ``ag`` the ground acceleration at this sample: the
+    stick-slip element of the ideal F+NS force (``P_STICK``) reads them to find the force that stops the damper,
+    and the Kalman-filter law (``LAW_LQR_KF``) to form the accelerometers' readings; ``kf`` (length
+    ``4n + n + 2``) holds that law's state estimate (first ``2n``) and scratch.
 
     ``dplant`` is the plant's damper vector (its force is the one measured), ``dpar`` the controller's model
     (solved by the exact inverse). With ``noisy`` the measured channels get the noise values ``meas`` (``MS_*``
@@ -326,6 +398,8 @@ def control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb
         else:
             ahat = energy_amplitude_scalar(xm, vm, p[P_OMEGA])
         fd = p[P_G] * fns_normalised_scalar(xm, vm, ahat)
+        if real == REAL_FORCE_ZOH and p[P_STICK] != 0.0 and delay == 0:
+            fd = _stick_slip(n, st, w, A, Bf, Bg, ag, dt, vd, fd, -0.5 * p[P_G] * xm, 0.5 * p[P_G] * ahat)
     elif law == LAW_REFNN:
         y = mlp_eval(ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6], ref[7], ref[8], hist, k, ba, bb)
         hist[CH_SELF_REF, slot] = y
@@ -337,6 +411,8 @@ def control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb
         else:
             for j in range(2 * n):
                 fd -= kg[j] * st[j]
+    elif law == LAW_LQR_KF:
+        fd = _kalman_lqr(n, st, kg, A, Bf, Bg, ag, ft, xm, fm, kf)
     elif law == LAW_ABS_VISCOUS:
         fd = p[P_C] * (vm + ws * cs[CS_VG])
     elif law == LAW_MHF:
@@ -439,6 +515,7 @@ def _scenario(n_steps, dt, n_sub, rk_h, n, p, kg, s0, A, Bf, Bg, w, dkind, dpar,
     rng[0] = np.uint64(int(imp[IM_SEED]))
     delay = int(imp[IM_DELAY])
     cbuf = np.zeros(delay + 1)
+    kf = np.zeros(5 * n + 2)
     wd = imp[IM_DRIVER]
     t0, t1, T = win[W_T0], win[W_T1], win[W_PERIOD]
     ncyc = peaks.shape[1]
@@ -457,7 +534,7 @@ def _scenario(n_steps, dt, n_sub, rk_h, n, p, kg, s0, A, Bf, Bg, w, dkind, dpar,
         _ground_velocity(cs, k, dt, ag_prev, ag)
         ag_prev = ag
         xd, vd = control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb, dplant, meas, noisy,
-                              cbuf, delay)
+                              cbuf, delay, A, Bf, Bg, ag, kf)
         f = cs[CS_FMEAS]
         fd = cs[CS_FDES]
         tk = k * dt

@@ -13,7 +13,9 @@ Desired-force law (``LAW_*``, parameter slot ``P_LAW``):
     ``K = B^T P``), ``LAW_ABS_VISCOUS`` ``c (xdot_d + (sum w) xdot_g)`` (the damper's velocity with the ground
     velocity ``CS_VG`` added when the damper is anchored to the ground: the absolute velocity of floor 1 for the
     reference frame), ``LAW_MHF`` ``g |x(t_r)| sgn(xdot)`` (modulated homogeneous friction, ``t_r`` the last
-    velocity reversal, ``CS_XREV``).
+    velocity reversal, ``CS_XREV``), ``LAW_LQR_KF`` ``-K xhat`` with ``xhat`` the state estimated by a
+    Kalman filter from the floors' absolute accelerations, the damper displacement and the measured damper force
+    (the gain row ``kg``: :data:`kf_row_length`).
 Realisation (``REAL_*``, slot ``P_REAL``):
     ``REAL_FORCE_CONT`` ideal force acting continuously (``c xdot``), ``REAL_FORCE_ZOH`` ideal force held
     between samples; the MR damper (every code ``>= REAL_MR_CONST``) at a constant current
@@ -45,6 +47,9 @@ Parameter row of a controller (``P_*``, length ``P_LEN``)::
     P_LAGC   1: invert the current filter too (exact inverse), 0: not
     P_IMIN   bottom of the command range (the "off" level: no network output, no exact-inverse root and no
              clipped-optimal command goes below it) [A]
+    P_STICK  1: the ideal F+NS force (``LAW_FNS`` held by ``REAL_FORCE_ZOH``) has stick-slip logic: its friction
+             element, of capacity ``(g/2) Ahat``, holds the damper still whenever the force that stops the
+             damper's relative velocity within the interval lies within it (:func:`~sysid.control.kernel.control_step`)
 
 Currents are in the plant's command unit (A, or V for a voltage-commanded damper).
 
@@ -136,7 +141,7 @@ ground acceleration and the Spencer internal displacement ``y``; ``N_REC_EXTRA``
 from __future__ import annotations
 
 # ------------------------------------------------------------------ codes
-LAW_NONE, LAW_VISCOUS, LAW_FNS, LAW_REFNN, LAW_LQR, LAW_ABS_VISCOUS, LAW_MHF = 0, 1, 2, 3, 4, 5, 6
+LAW_NONE, LAW_VISCOUS, LAW_FNS, LAW_REFNN, LAW_LQR, LAW_ABS_VISCOUS, LAW_MHF, LAW_LQR_KF = 0, 1, 2, 3, 4, 5, 6, 7
 (REAL_FORCE_CONT, REAL_FORCE_ZOH, REAL_MR_CONST, REAL_MR_NN, REAL_MR_EXACT, REAL_MR_CLIPPED,
  REAL_MR_SIGN) = 0, 1, 2, 3, 4, 5, 6
 AMP_PEAK, AMP_ENERGY = 0, 1
@@ -148,8 +153,8 @@ TRANSFORMS: dict[str | None, int] = {None: TR_NONE, "none": TR_NONE, "identity":
                                      "sgn": TR_SGN}
 
 # ------------------------------------------------------------------ layouts
-P_LAW, P_REAL, P_C, P_G, P_AMP, P_OMEGA, P_I, P_IMAX, P_LAGC, P_IMIN = range(10)
-P_LEN = 10
+P_LAW, P_REAL, P_C, P_G, P_AMP, P_OMEGA, P_I, P_IMAX, P_LAGC, P_IMIN, P_STICK = range(11)
+P_LEN = 11
 
 BW_AA, BW_AB, BW_AC, BW_AD, BW_C0A, BW_C0B, BW_ETA, BW_GAMMA, BW_BETA, BW_A, BW_N = range(11)
 (SP_AA, SP_AB, SP_AC, SP_C0A, SP_C0B, SP_C1A, SP_C1B, SP_K0, SP_K1, SP_X0, SP_GAMMA, SP_GAMMA_EXP, SP_BETA,
@@ -188,3 +193,10 @@ N_MS_FIXED = 3
 IM_DELAY, IM_DRIVER, IM_SEED = range(3)
 IM_LEN = 3
 
+
+
+def kf_row_length(n: int) -> int:
+    """Length of the gain row of ``LAW_LQR_KF`` for ``n`` floors: ``K`` (``2n``), then the observer's discrete
+    transition ``Ao`` (``2n x 2n``, row-major) and input matrix ``Bo`` (``2n x (2 + n)``, row-major) on the held
+    inputs ``[f, a_1..a_n, x_d]``: ``xhat(k+1) = Ao xhat(k) + Bo u(k)``."""
+    return 2 * n + 4 * n * n + 2 * n * (n + 2)

@@ -59,6 +59,8 @@ class VariantContext:
         Clipped-optimal LQR weights, stated for the reference frame.
     clip_weight : str
         LQR state weighting (``"top"`` or ``"energy"``).
+    dt : float
+        The controller interval [s] (a discrete-time estimator is designed for it).
     """
 
     calibration: Calibration
@@ -70,6 +72,7 @@ class VariantContext:
     currents: tuple[float, ...]
     clip_r: tuple[float, ...]
     clip_weight: str
+    dt: float = 1e-3
 
 
 @dataclass(frozen=True)
@@ -212,7 +215,16 @@ def _clipped(ctx: VariantContext) -> dict[str, C.Controller]:
     # the state cost and s^2 times the force cost for the same motion, so r / s gives it the same design
     r_scale = float(reference_frame().masses.sum() / ctx.frame.masses.sum())
     return {f"r={r:g}": C.ClippedOptimal.lqr(ctx.frame, r=r * r_scale, weight=ctx.clip_weight, i_max=ctx.plant.on,
-                                            i_min=ctx.plant.off)
+                                            i_min=ctx.plant.off, r_reference=r)
+            for r in ctx.clip_r}
+
+
+def _clipped_kf(ctx: VariantContext) -> dict[str, C.Controller]:
+    """The LQR weights of :func:`_clipped`, each with the Kalman filter of
+    :class:`~sysid.control.controllers.ClippedOptimalKF`."""
+    r_scale = float(reference_frame().masses.sum() / ctx.frame.masses.sum())
+    return {f"r={r:g}": C.ClippedOptimalKF.design(ctx.frame, r=r * r_scale, dt=ctx.dt, weight=ctx.clip_weight,
+                                                  i_max=ctx.plant.on, i_min=ctx.plant.off, r_reference=r)
             for r in ctx.clip_r}
 
 
@@ -290,6 +302,10 @@ REGISTRY: tuple[ControllerEntry, ...] = (
     ControllerEntry("clipped_optimal", "Clipped-optimal (LQR)", C.ClippedOptimal, _clipped,
                     Headline("sweep", selection="lowest sweep-peak x5 over the LQR weights ({clip_weight} weighting)"),
                     robustness=2, selection_rank=6),
+    ControllerEntry("clipped_optimal_kf", "Clipped-optimal (LQR + Kalman filter)", C.ClippedOptimalKF, _clipped_kf,
+                    Headline("sweep", selection="lowest sweep-peak x5 over the LQR weights ({clip_weight} weighting), "
+                                                "state from accelerometers, damper displacement and force"),
+                    selection_rank=12),
     ControllerEntry("lyapunov", "Lyapunov (MR on/off)", C.LyapunovControl, _lyapunov,
                     Headline("only", selection="one design: Q the frame's energy"), selection_rank=8),
     ControllerEntry("decentralised_bang_bang", "Decentralised bang-bang (MR on/off)", C.DecentralisedBangBang,
@@ -305,7 +321,7 @@ REGISTRY: tuple[ControllerEntry, ...] = (
                     selection_rank=11),
     ControllerEntry("heaviside_fns", "Heaviside F+NS (MR on/off, no inverse)", C.HeavisideFNS, _fns(C.HeavisideFNS),
                     Headline("harmonic", among=_GAINS, selection="lower harmonic x5 of g_formula / g_exact"),
-                    selection_rank=7, evaluated=False),
+                    robustness=5, selection_rank=7),
     ControllerEntry("exact_inverse_viscous", "MR + exact inverse, viscous (diagnostic)", C.ExactInverseViscous,
                     _exact_viscous, Headline("only"), family="diagnostic"),
     ControllerEntry("fns_nn_inverse", "MR + inverse NN, ideal F+NS law (diagnostic)", C.FNSNNInverse,

@@ -392,7 +392,8 @@ class ClosedLoop:
         B = len(scs)
         rng = self.plant.command_range
         P = np.empty((B, len(c0.param_row(self.omega1, rng))))
-        KG = np.zeros((B, 2 * n))
+        gains = [sc.controller.kernel_gain(n, dt) for sc in scs]
+        KG = np.zeros((B, max(g.size for g in gains)))
         S0 = np.zeros((B, 2 * n))
         EXC = np.zeros((B, KL.X_LEN))
         WIN = np.zeros((B, KL.W_LEN))
@@ -405,7 +406,7 @@ class ClosedLoop:
         for b, sc in enumerate(scs):
             ctl = sc.controller
             P[b] = ctl.param_row(self.omega1, rng)
-            KG[b] = ctl.state_gain(n)
+            KG[b, : gains[b].size] = gains[b]
             if sc.plant is None:
                 DP[b] = self._dpar
             else:
@@ -573,7 +574,7 @@ def simulate_solve_ivp(loop: ClosedLoop, controller: Controller, excitation: Exc
     H = max(inv.max_delay, ref.max_delay) + 1
     wmax = int(max(inv.sizes.max(), ref.sizes.max()))
     p = controller.param_row(loop.omega1, loop.plant.command_range)
-    kg = np.ascontiguousarray(controller.state_gain(n), dtype=float)
+    kg = np.ascontiguousarray(controller.kernel_gain(n, dt), dtype=float)
     st = np.zeros(2 * n + KL.N_DAMPER_STATES)
     if initial is not None:
         st[: 2 * n] = np.asarray(initial, dtype=float).ravel()
@@ -581,6 +582,7 @@ def simulate_solve_ivp(loop: ClosedLoop, controller: Controller, excitation: Exc
     hist = np.zeros((KL.N_CHANNELS, H))
     ba, bb = np.zeros(wmax), np.zeros(wmax)
     meas, cbuf = np.zeros(KL.N_MS_FIXED + 2 * n), np.zeros(1)  # ideal sensors, no delay
+    kf = np.zeros(5 * n + 2)
     m_ivp = 2 * n + KL.SX_D  # the frame and the damper states; the ideal driver has no state
     A, Bf, Bg, w, dpar = loop._A, loop._Bf, loop._Bg, loop._w, loop._dpar
     dkind = loop.plant.kind
@@ -629,7 +631,7 @@ def simulate_solve_ivp(loop: ClosedLoop, controller: Controller, excitation: Exc
             cs[KL.CS_VG] += 0.5 * dt * (ag_prev + ag)
         ag_prev = ag
         xd, vd = control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, invt, reft, ba, bb, dpar, meas, False,
-                              cbuf, 0)
+                              cbuf, 0, A, Bf, Bg, ag, kf)
         f = cs[KL.CS_FMEAS]
         s = st[: 2 * n]
         out[k, :n] = s[:n]

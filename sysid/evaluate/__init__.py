@@ -181,7 +181,7 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
     covariance = plant_covariance(plant, plant_card) if cfg.robustness else None
     cl = ClosedLoop(frame, plant, dt=dt)
     cal = calibrate(frame)
-    fam, diag, pairfam = build_families(cal, frame, plant, pairs, cfg, passive_on_grid(plant, cfg), include)
+    fam, diag, pairfam = build_families(cal, frame, plant, pairs, cfg, passive_on_grid(plant, cfg), include, dt=dt)
     allf = {**fam, **diag, **pairfam}
     timings: dict[str, float] = {}
     exc = harmonic_case(frame, frame_info)

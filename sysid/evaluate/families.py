@@ -59,15 +59,17 @@ def _family(key: str, e: ControllerEntry, ctx: VariantContext, cfg: EvalConfig, 
 
 def build_families(cal: Calibration, frame: ShearFrame, plant: Plant, pairs: Sequence[tuple[MLPPolicy, MLPPolicy]],
                    cfg: EvalConfig, currents: tuple[float, ...],
-                   include: Sequence[str] = ()) -> tuple[dict[str, Family], dict[str, Family], dict[str, Family]]:
+                   include: Sequence[str] = (), *, dt: float = 1e-3,
+                   ) -> tuple[dict[str, Family], dict[str, Family], dict[str, Family]]:
     """The main families, the diagnostics and the per-pair families (``{key}_pair{k}``, pairs 2 onwards) of the
     evaluated registry entries (the default ones and those in ``include``), in report order.
 
-    ``currents`` is the passive-on grid [A or V] (:func:`~sysid.evaluate.protocol.passive_on_grid`).
+    ``currents`` is the passive-on grid [A or V] (:func:`~sysid.evaluate.protocol.passive_on_grid`), ``dt`` the
+    controller interval [s] of the loop (estimators are designed for it).
     """
     inverse, reference = pairs[0]
     ctx = VariantContext(cal, frame, plant, inverse, reference, cfg.amplitude, currents, tuple(cfg.clip_r),
-                         cfg.clip_weight)
+                         cfg.clip_weight, float(dt))
     out: dict[str, dict[str, Family]] = {"main": {}, "diagnostic": {}}
     for e in entries(include=tuple(include)):
         f = _family(e.key, e, ctx, cfg, e.record)

@@ -110,9 +110,16 @@ def stages(out: Path, quick: bool, seed: int, recipe: str = "loop") -> list[Stag
 
 
 def _bouc_wen_stages(out: Path, quick: bool, seed: int) -> list[Stage]:
-    """The Bouc-Wen fits of the bundled campaigns (both recipes)."""
+    """The Bouc-Wen fits of the bundled campaigns (both recipes); the descriptive per-current fit of the real
+    damper only in the full run (no later stage reads it)."""
     s = str(seed)
     bw_budget = ["--budget", "quick"] if quick else ["--budget", "default"]
+    per_current = [] if quick else [
+        Stage("bouc-wen-utfsm_mts-per-current", "fit",
+              ["bouc-wen", "--dataset", "utfsm_mts", "--model", "spencer", "--velocity", "central", "--mode",
+               "per-current", *bw_budget, "--seed", s, "--quiet", "--out", str(out / "bouc-wen-utfsm_mts-per-current")],
+              data=["utfsm_mts"]),
+    ]
     return [
         Stage("bouc-wen-rotary_mr", "fit", ["bouc-wen", "--dataset", "rotary_mr", "--model", "classic",
                                             "--mode", "joint", *bw_budget, "--seed", s, "--quiet",
@@ -120,10 +127,7 @@ def _bouc_wen_stages(out: Path, quick: bool, seed: int) -> list[Stage]:
         Stage("bouc-wen-utfsm_mts", "fit", ["bouc-wen", "--dataset", "utfsm_mts", "--model", "spencer",
                                             "--velocity", "central", "--mode", "joint", *bw_budget, "--seed", s,
                                             "--quiet", "--out", str(out / "bouc-wen-utfsm_mts")], data=["utfsm_mts"]),
-        Stage("bouc-wen-utfsm_mts-per-current", "fit",
-              ["bouc-wen", "--dataset", "utfsm_mts", "--model", "spencer", "--velocity", "central", "--mode",
-               "per-current", *bw_budget, "--seed", s, "--quiet", "--out", str(out / "bouc-wen-utfsm_mts-per-current")],
-              data=["utfsm_mts"]),
+        *per_current,
     ]
 
 
