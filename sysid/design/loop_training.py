@@ -106,7 +106,8 @@ def inverse_labels(loop: ClosedLoop, response: Any) -> np.ndarray:
     docstring), clipped to the plant's command range."""
     R = response
     y = R.y if R.y is not None else np.zeros_like(R.z)
-    return _inverse_labels(int(loop.plant.kind), loop._dpar, R.z, y, R.damper_x, R.damper_v, R.force_des,
+    dpar = np.ascontiguousarray(loop.damper.to_vector(), dtype=np.float64)
+    return _inverse_labels(int(loop.plant.kind), dpar, R.z, y, R.damper_x, R.damper_v, R.force_des,
                            float(loop.plant.off), float(loop.plant.on))
 
 
@@ -146,10 +147,18 @@ class LoopTraining:
         worse than the next's: DAgger's guarantee is for the best of several rounds, not for each).
     ref_lags, ref_lag_step, ref_hidden : int, int, tuple
         Reference network: lags ``0..ref_lags`` of ``x``, ``v`` spaced ``ref_lag_step`` samples.
-    inv_lags, inv_hidden : int, tuple
-        Inverse network: lags ``0..inv_lags`` of ``|v|``, ``|f|``.
+    inv_lags, inv_hidden : dict, tuple
+        Inverse network: the lags of each input (default ``v`` 0, 1; the desired force ``f`` 0; the measured force
+        ``f_meas`` 1; its own command ``i`` 1) and its hidden layers.
     epochs, stride : int
-        LM epoch cap and the stride of the training rows.
+        LM epoch cap and the stride of the inverse network's training rows.
+    ref_stride : int
+        The stride of the reference network's training rows (its rows are more alike: harmonic grid and loop
+        states sampled at the controller rate).
+    gain : {"formula", "exact"}
+        Which calibrated F+NS gain the training runs use (:func:`sysid.control.calibration.calibrate`).
+    inv_transforms : dict
+        Input transforms of the inverse network (none by default).
     seed : int
     n_synthetic : int
         Records simulated from the plant card under a random command added to the inverse data (coverage).

@@ -51,8 +51,8 @@ criterion passes when every pair passes it. ``--robustness`` adds the study of
 The package: :mod:`~sysid.evaluate.protocol` (settings, inputs and the cases run),
 :mod:`~sysid.evaluate.families` (the registry's entries in this run and their headline rules),
 :mod:`~sysid.evaluate.summary` (``results.json``), :mod:`~sysid.evaluate.acceptance`,
-:mod:`~sysid.evaluate.robustness` and the report. A registry entry off the default set (``evaluated=False``,
-e.g. ``heaviside_fns``) is run with ``include=(key,)`` / ``--include KEY``.
+:mod:`~sysid.evaluate.robustness` and the report. A registry entry off the default set (``evaluated=False``;
+every entry of the bundled registry is in it) is run with ``include=(key,)`` / ``--include KEY``.
 
 Use :func:`evaluate` from Python or the CLI::
 
@@ -158,7 +158,7 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
     plant_card : path, optional
         Covariance source of the robustness study (:func:`plant_covariance`).
     include : sequence of str
-        Registry entries off the default set to run too (e.g. ``"heaviside_fns"``).
+        Registry entries off the default set (``evaluated=False``) to run too.
     ground_motions : sequence of GroundMotion
         Recorded ground motions (:func:`sysid.data.ground_motion.read_ground_motion`) added to the stress cases.
     log : callable, optional

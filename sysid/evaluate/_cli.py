@@ -38,7 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "plant's own card; for table1 reports/bouc-wen-rotary_mr, the fit to data Table 1 generated, "
                          "in the working directory or beside --out)")
     ap.add_argument("--include", metavar="KEY", nargs="+", default=[],
-                    help="controllers of the registry outside the default set to evaluate too (e.g. heaviside_fns)")
+                    help="controllers of the registry outside the default set to evaluate too (an entry with "
+                         "evaluated=False; the bundled registry evaluates every entry by default)")
     ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
     gm = ap.add_argument_group("your ground motions (added to the stress cases)")
     gm.add_argument("--ground-motion", metavar="FILE", action="append", default=[],
