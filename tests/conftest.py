@@ -14,10 +14,14 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 def pytest_collection_modifyitems(config, items):
     """With pytest-xdist (``-n 2 --dist loadgroup``, the README's test command) every test that reads the quick
-    main job's reports runs on one worker, so the session fixture :func:`quick_reports` is built once."""
-    for item in items:
-        if "quick_reports" in getattr(item, "fixturenames", ()):
-            item.add_marker(pytest.mark.xdist_group("quick_reports"))
+    main job's reports runs on one worker, so the session fixture :func:`quick_reports` is built once; those tests
+    go first, so that worker starts on the longest piece of work while the other takes the rest (scheduled last,
+    the group would run alone at the end)."""
+    grouped = [it for it in items if "quick_reports" in getattr(it, "fixturenames", ())]
+    for item in grouped:
+        item.add_marker(pytest.mark.xdist_group("quick_reports"))
+    ids = {id(it) for it in grouped}
+    items[:] = grouped + [it for it in items if id(it) not in ids]
 
 
 def _pg_bin(name: str) -> str | None:
