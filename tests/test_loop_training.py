@@ -101,3 +101,33 @@ def test_same_seed_same_networks(tiny):
             np.testing.assert_array_equal(Wa, Wb)
             np.testing.assert_array_equal(ba, bb)
     assert [r["score"] for r in res.rounds] == [r["score"] for r in again.rounds]
+
+
+def test_round_score_is_the_worse_of_validation_and_training_harmonics(tiny):
+    """Each round's training-harmonic score is recomputed here from scratch (NN-MRC of the kept round and the
+    exact inverse F+NS on the training harmonics, cycle-peak RMS of x5) and must equal the recorded one to
+    rounding; the round score is the larger of it and the validation score."""
+    make, res = tiny
+    t = make()
+    best = res.rounds[res.best_round]
+    scs = lambda ctl: [harmonic_scenario(ctl, e, n_transient=t.n_transient, n_measure=t.n_measure)  # noqa: E731
+                       for e in t.harm]
+    g = t.gains[0]
+    x_nn = np.array([r.metrics()["x5"] for r in t.loop.run(scs(t.nn_mrc(res.reference, res.inverse)(g)))])
+    x_ex = np.array([r.metrics()["x5"] for r in t.loop.run(scs(ExactInverseFNS(g=g)))])
+    assert len(t.harm) == 2 * len(TRAINING_RATIOS)
+    np.testing.assert_allclose(best["band_score"], np.mean(x_nn / x_ex), rtol=1e-9)
+    np.testing.assert_allclose(best["band_max_ratio"], np.max(x_nn / x_ex), rtol=1e-9)
+    for r in res.rounds:
+        assert r["score"] == max(r["validation_score"], r["band_score"])
+        assert r["validation_score"] == r["validation"]["score"]
+
+
+def test_validation_only_selection_scores_the_validation_records(tiny):
+    make, _ = tiny
+    t = make()
+    t.select, t.rounds = "validation", 0
+    rows = t.fit().rounds
+    assert rows[0]["score"] == rows[0]["validation_score"] and np.isfinite(rows[0]["band_score"])
+    with pytest.raises(SysidError, match="select must be"):
+        LoopTraining(t.loop, t.validation, select="band")

@@ -583,11 +583,14 @@ class ClippedOptimal(_StateFeedback):
         K = (B.T @ P / r).ravel()
         return cls(gain=K, i_max=i_max, i_min=i_min, r=r, name=name, r_reference=r_reference)
 
-    def describe(self, unit: str = "A") -> str:
+    def _weight_text(self) -> str:
         rr = "" if self.r is None else f", r = {self.r:.3g}"
         if self.r is not None and self.r_reference is not None and not math.isclose(self.r, self.r_reference):
             rr += f" ({self.r_reference:g} on the reference frame, scaled by its mass ratio)"
-        return f"clipped-optimal (LQR full state{rr}), {self._levels(unit)}"
+        return rr
+
+    def describe(self, unit: str = "A") -> str:
+        return f"clipped-optimal (LQR full state{self._weight_text()}), {self._levels(unit)}"
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -666,12 +669,9 @@ class ClippedOptimalKF(ClippedOptimal):
         return row
 
     def describe(self, unit: str = "A") -> str:
-        rr = "" if self.r is None else f", r = {self.r:.3g}"
-        if self.r is not None and self.r_reference is not None and not math.isclose(self.r, self.r_reference):
-            rr += f" ({self.r_reference:g} on the reference frame)"
         kf = "" if self.ratio is None else f", Kalman filter gamma = {self.ratio:g}"
         return (f"clipped-optimal (LQR on the Kalman estimate from floor accelerations, damper displacement and "
-                f"force{rr}{kf}), {self._levels(unit)}")
+                f"force{self._weight_text()}{kf}), {self._levels(unit)}")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

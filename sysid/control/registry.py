@@ -210,20 +210,22 @@ def _passive_on(ctx: VariantContext) -> dict[str, C.Controller]:
     return {ctx.plant.label(i): C.ConstantCurrent(current=i, name="passive_on") for i in ctx.currents}
 
 
+def _r_scale(ctx: VariantContext) -> float:
+    """The LQR weights are stated for the reference frame: a frame of s times its mass (and stiffness) has s times
+    the state cost and s^2 times the force cost for the same motion, so r / s gives it the same design."""
+    return float(reference_frame().masses.sum() / ctx.frame.masses.sum())
+
+
 def _clipped(ctx: VariantContext) -> dict[str, C.Controller]:
-    # the LQR weights are stated for the reference frame: a frame of s times its mass (and stiffness) has s times
-    # the state cost and s^2 times the force cost for the same motion, so r / s gives it the same design
-    r_scale = float(reference_frame().masses.sum() / ctx.frame.masses.sum())
-    return {f"r={r:g}": C.ClippedOptimal.lqr(ctx.frame, r=r * r_scale, weight=ctx.clip_weight, i_max=ctx.plant.on,
-                                            i_min=ctx.plant.off, r_reference=r)
+    return {f"r={r:g}": C.ClippedOptimal.lqr(ctx.frame, r=r * _r_scale(ctx), weight=ctx.clip_weight,
+                                            i_max=ctx.plant.on, i_min=ctx.plant.off, r_reference=r)
             for r in ctx.clip_r}
 
 
 def _clipped_kf(ctx: VariantContext) -> dict[str, C.Controller]:
     """The LQR weights of :func:`_clipped`, each with the Kalman filter of
     :class:`~sysid.control.controllers.ClippedOptimalKF`."""
-    r_scale = float(reference_frame().masses.sum() / ctx.frame.masses.sum())
-    return {f"r={r:g}": C.ClippedOptimalKF.design(ctx.frame, r=r * r_scale, dt=ctx.dt, weight=ctx.clip_weight,
+    return {f"r={r:g}": C.ClippedOptimalKF.design(ctx.frame, r=r * _r_scale(ctx), dt=ctx.dt, weight=ctx.clip_weight,
                                                   i_max=ctx.plant.on, i_min=ctx.plant.off, r_reference=r)
             for r in ctx.clip_r}
 

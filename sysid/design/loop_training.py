@@ -13,10 +13,22 @@ reach. This module trains them where they are used, by dataset aggregation (DAgg
    simulated from the plant card under a random command for the inverse network).
 2. **Rounds 1, 2, ...** NN-MRC with the current networks runs the same excitations; the states *it* meets are
    labelled, added to the data, and both networks retrained from their seed on everything gathered so far.
-3. Each round is scored on the **validation excitations** of :mod:`sysid.design.validation` (their own
-   harmonics and seeds): the mean over the random validation records of ``x5(NN-MRC) / x5(exact inverse
-   F+NS)``. The round with the best score is kept; aggregation stops after ``rounds``, or after ``patience``
-   rounds in a row that do not improve it by ``min_gain``.
+3. Each round is scored twice, and its **round score** is the larger of the two:
+
+   * on the **validation excitations** of :mod:`sysid.design.validation` (their own harmonics and seeds): the
+     mean over the random validation records of ``x5(NN-MRC) / x5(exact inverse F+NS)``;
+   * on the **training harmonics**: the mean over them of the same ratio (cycle-peak RMS of the top-floor
+     displacement), from the runs that gather the next round's states (so it costs no extra simulation).
+
+   The validation harmonics keep 5% away from every acceptance frequency, which leaves none inside the band
+   0.8-1.4 f1 where the frame responds, and the random records excite that band only broadly: on a damper card
+   none of the code was tuned on, two of three pairs scored within 1.5% of the exact inverse on the validation
+   records while leaving it by 20% in the harmonic case and by up to 94% at some sweep frequencies. The training
+   harmonics lie inside the band (at their own frequencies and amplitudes, never an acceptance case) and show it.
+   The networks are fitted to labels at the states, not to these responses, so the score ranks rounds by how
+   the loop they close behaves. ``select="validation"`` scores the validation records only. The round with the
+   lowest round score is kept; aggregation stops after ``rounds``, or after ``patience`` rounds in a row that do
+   not improve it by ``min_gain``.
 
 Labels, at every recorded sample ``k`` of a run (the damper's displacement ``x``, velocity ``v``, Bouc-Wen
 state ``z`` (and ``y`` of a Spencer plant) and the desired force ``f_des`` the loop asked for):
@@ -141,7 +153,7 @@ class LoopTraining:
     rounds : int
         Aggregation rounds after round 0.
     min_gain : float
-        A round improves on the best so far when it lowers the validation score by this fraction.
+        A round improves on the best so far when it lowers the round score by this fraction.
     patience : int
         Aggregation stops after this many rounds in a row without an improvement (one round's states are often
         worse than the next's: DAgger's guarantee is for the best of several rounds, not for each).
@@ -166,6 +178,9 @@ class LoopTraining:
         Cycles of each training harmonic from rest (all recorded).
     ratios, random_rms, pgas : tuple of float
         The training excitations (:func:`training_excitations`).
+    select : {"validation+band", "validation"}
+        The round score: the larger of the validation score and the training-harmonic score, or the validation
+        score alone (module docstring).
     threads : int, optional
         numba threads of the loop.
     say : callable
@@ -194,6 +209,7 @@ class LoopTraining:
     ratios: tuple[float, ...] = TRAINING_RATIOS
     random_rms: tuple[float, ...] = (0.15, 0.3, 0.6)
     pgas: tuple[float, ...] = (0.5, 1.0)
+    select: str = "validation+band"
     threads: int | None = None
     say: Callable[[str], None] = field(default=lambda s: None, repr=False)
 
@@ -202,6 +218,8 @@ class LoopTraining:
             raise DataError(f"rounds = {self.rounds}: give 0 or more aggregation rounds")
         if self.gain not in ("formula", "exact"):
             raise DataError(f"gain must be 'formula' or 'exact', got {self.gain!r}")
+        if self.select not in ("validation", "validation+band"):
+            raise DataError(f"select must be 'validation' or 'validation+band', got {self.select!r}")
         cal = calibrate(self.loop.frame)
         self.gains = (float(cal.g_opt_formula if self.gain == "formula" else cal.g_opt_exact),)
         self.harm, self.sampled = training_excitations(self.loop.omega1, dt=self.loop.dt, ratios=self.ratios,
@@ -219,11 +237,13 @@ class LoopTraining:
 
     def _gather(self, make: Callable[[float], Any]) -> tuple[list[dict], list[dict], dict[str, float]]:
         """Run the training excitations with the controller ``make(g)`` and label the states it met."""
-        res = self.loop.run(self._scenarios(make), threads=self.threads)
+        scs = self._scenarios(make)
+        res = self.loop.run(scs, threads=self.threads)
         ref, inv = [], []
         e_track = e_law = s_des = s_law = 0.0
         n = 0
-        for r, sc in zip(res, self._scenarios(make), strict=True):
+        harm_x5 = [r.metrics()["x5"] for r, sc in zip(res, scs, strict=True) if sc.period > 0]
+        for r, sc in zip(res, scs, strict=True):
             R = r.response
             law = reference_labels(R, self.loop.omega1)
             ref.append({"x": R.damper_x, "v": R.damper_v, "f": law})
@@ -236,7 +256,7 @@ class LoopTraining:
             s_law += float(np.sum((g * law) ** 2))
             n += R.force.size
         stats = {"samples": int(n), "force_tracking_error": math.sqrt(e_track / max(s_des, 1e-300)),
-                 "law_deviation": math.sqrt(e_law / max(s_law, 1e-300))}
+                 "law_deviation": math.sqrt(e_law / max(s_law, 1e-300)), "harmonic_x5": np.array(harm_x5)}
         return ref, inv, stats
 
     def _base(self) -> tuple[list[dict], list[dict]]:
@@ -286,9 +306,11 @@ class LoopTraining:
 
     # ------------------------------------------------------------------ the recipe
     def fit(self) -> LoopTrainingResult:
-        """Round 0 on the expert's states, then aggregation rounds while the validation score improves."""
+        """Round 0 on the expert's states, then aggregation rounds while the round score improves."""
         t0 = time.perf_counter()
         ref_data, inv_data, stats = self._gather(lambda g: ExactInverseFNS(g=g))
+        expert_x5 = stats["harmonic_x5"]
+        self.expert_x5_ = [float(x) for x in expert_x5]
         self._stroke = max(float(np.abs(d["x"]).max()) for d in ref_data)
         self._velocity = max(float(np.abs(d["v"]).max()) for d in ref_data)
         base_ref, base_inv = self._base()
@@ -300,28 +322,36 @@ class LoopTraining:
         for k in range(self.rounds + 1):
             ref, inv = self._train(ref_data, inv_data)
             pr, pi = self.policies(ref, inv)
-            score = self.validation.evaluate_pair(pr, pi)
+            val = self.validation.evaluate_pair(pr, pi)
+            added = stats["samples"]
+            # the states this round's networks visit: the next round's data, and the round's loop measures
+            r_new, i_new, stats = self._gather(self.nn_mrc(ref, inv))
+            band = stats["harmonic_x5"] / expert_x5
+            band_ok = bool(band.size) and bool(np.all(np.isfinite(band)))
+            band_mean = float(band.mean()) if band_ok else (math.inf if band.size else math.nan)
+            score = max(val["score"], band_mean) if self.select == "validation+band" and band.size else val["score"]
             row = {"round": k, "states_from": "exact inverse F+NS (expert)" if k == 0 else f"NN-MRC of round {k - 1}",
-                   "added_samples": stats["samples"], "total_ref_samples": _n(ref_data),
-                   "total_inv_samples": _n(inv_data), "score": score["score"], "max_ratio": score["max_ratio"],
-                   "validation": score, "reference_training": ref.result_.summary(),
-                   "inverse_training": inv.result_.summary()}
+                   "added_samples": added, "total_ref_samples": _n(ref_data),
+                   "total_inv_samples": _n(inv_data), "score": score, "validation_score": val["score"],
+                   "max_ratio": val["max_ratio"], "band_score": band_mean,
+                   "band_max_ratio": float(band.max()) if band_ok else band_mean,
+                   "band_x5": [float(x) for x in stats["harmonic_x5"]],
+                   "validation": val, "reference_training": ref.result_.summary(),
+                   "inverse_training": inv.result_.summary(), "law_deviation": stats["law_deviation"],
+                   "force_tracking_error": stats["force_tracking_error"], "seconds": time.perf_counter() - t0}
             rows.append(row)
-            if best is None or score["score"] < best[0] * (1 - self.min_gain):
-                best = (score["score"], k, ref, inv, len(ref_data), len(inv_data))
+            if best is None or score < best[0] * (1 - self.min_gain):
+                best = (score, k, ref, inv, len(ref_data), len(inv_data))
                 stale = 0
             else:
                 stale += 1
             more = k < self.rounds
             if more and stale >= self.patience:
-                stop = (f"{stale} rounds in a row did not lower the validation score by {100 * self.min_gain:g}% "
+                stop = (f"{stale} rounds in a row did not lower the round score by {100 * self.min_gain:g}% "
                         f"(rounds {k - stale + 1}-{k})")
                 more = False
-            # the states this round's networks visit: the next round's data, and the round's loop measures
-            r_new, i_new, stats = self._gather(self.nn_mrc(ref, inv))
-            row.update(law_deviation=stats["law_deviation"], force_tracking_error=stats["force_tracking_error"],
-                       seconds=time.perf_counter() - t0)
-            self.say(f"round {k}: score {score['score']:.4f} (worst {score['max_ratio']:.4f}), law deviation "
+            self.say(f"round {k}: score {score:.4f} (validation {val['score']:.4f}, worst {val['max_ratio']:.4f}; "
+                     f"training harmonics {band_mean:.4f}, worst {row['band_max_ratio']:.4f}), law deviation "
                      f"{stats['law_deviation']:.3f}, tracking error {stats['force_tracking_error']:.3f}, "
                      f"{row['total_inv_samples']} samples, {row['seconds']:.0f} s")
             if not more:
@@ -331,6 +361,16 @@ class LoopTraining:
         self.data_ = {"reference": ref_data[:best[4]], "inverse": inv_data[:best[5]]}
         return LoopTrainingResult(reference=best[2], inverse=best[3], best_round=best[1], rounds=rows,
                                   stop_reason=stop)
+
+    def selection_text(self) -> str:
+        """How the rounds are scored, in words (the cards print it)."""
+        val = ("the validation score (mean over the validation random records of x5(NN-MRC) / x5(exact inverse "
+               "F+NS))")
+        if self.select == "validation":
+            return f"the round of the lowest {val}"
+        return (f"the round of the lowest round score: the larger of {val} and the training-harmonic score (mean "
+                "over the training harmonics of the cycle-peak RMS of x5 of the round's NN-MRC / that of the exact "
+                "inverse F+NS, from the runs that gather the next round's states)")
 
     def force_history(self, inv: Any) -> str:
         """What the inverse network's force lags read in the loop: ``"measured"`` when it reads ``f_meas``."""

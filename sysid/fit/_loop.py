@@ -17,7 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "aggregation: round 0 on the states of the exact model inverse tracking the F+NS law, then rounds "
                     "on the states NN-MRC itself visits on training excitations (their own harmonics, random and "
                     "earthquake-like records), labelled by the F+NS law and the exact inverse of the card, while the "
-                    "validation loop score improves. Writes OUT/inverse/model*, OUT/reference/model* and a card.")
+                    "round's loop score improves (the worse of the validation records' and the training harmonics' "
+                    "x5 against the exact inverse). Writes OUT/inverse/model*, OUT/reference/model* and a card.")
     p.add_argument("--damper", default="table1", metavar="DIR|table1",
                    help="the plant card: a Bouc-Wen folder (python -m sysid.fit bouc-wen) or table1 (default)")
     add_frame_option(p, "the frame the controller is for")

@@ -28,8 +28,8 @@ __all__ = ["RECIPE_TEXT", "train_nn_mrc"]
 
 RECIPE_TEXT = ("loop-trained (DAgger): round 0 on the states of the exact Bouc-Wen inverse tracking the F+NS law, "
                "then rounds on the states NN-MRC itself visits, labelled by the F+NS law (reference network) and by "
-               "the exact inverse of the plant card (inverse network), aggregated and retrained while the validation "
-               "loop score improves")
+               "the exact inverse of the plant card (inverse network), aggregated and retrained while the round's "
+               "loop score (validation records and training harmonics) improves")
 
 
 def _folder(root: Path, role: str, k: int) -> Path:
@@ -38,10 +38,12 @@ def _folder(root: Path, role: str, k: int) -> Path:
 
 def _rounds_table(rows: Sequence[dict[str, Any]], best: int) -> str:
     return md_table(
-        ["round", "states from", "samples (total)", "validation score", "worst case", "law deviation",
-         "force-tracking error", "reference stop", "inverse stop", "kept"],
-        [(r["round"], r["states_from"], r["total_inv_samples"], r["score"], r["max_ratio"],
-          r.get("law_deviation"), r.get("force_tracking_error"),
+        ["round", "states from", "samples (total)", "round score", "validation score", "worst case",
+         "training harmonics", "worst harmonic", "law deviation", "force-tracking error", "reference stop",
+         "inverse stop", "kept"],
+        [(r["round"], r["states_from"], r["total_inv_samples"], r["score"], r.get("validation_score", r["score"]),
+          r["max_ratio"], r.get("band_score"), r.get("band_max_ratio"), r.get("law_deviation"),
+          r.get("force_tracking_error"),
           f"{r['reference_training']['stop_reason']} (best {r['reference_training']['best_epoch']} of "
           f"{r['reference_training']['epochs']})",
           f"{r['inverse_training']['stop_reason']} (best {r['inverse_training']['best_epoch']} of "
@@ -94,7 +96,8 @@ def train_nn_mrc(out: str | Path, training: Any, seeds: Sequence[int], *, plant_
     for s, res in zip(seeds, results, strict=True):
         best = res.rounds[res.best_round]
         summary.append({"seed": s, "best_round": res.best_round, "rounds": len(res.rounds),
-                        "validation_score": best["score"], "worst_case": best["max_ratio"],
+                        "round_score": best["score"], "validation_score": best.get("validation_score", best["score"]),
+                        "training_harmonics_score": best.get("band_score"), "worst_case": best["max_ratio"],
                         "stop_reason": res.stop_reason, "seconds": res.rounds[-1]["seconds"]})
     scores = np.array([r["validation_score"] for r in summary])
     card = {
@@ -102,6 +105,7 @@ def train_nn_mrc(out: str | Path, training: Any, seeds: Sequence[int], *, plant_
         "seeds": seeds, "settings": lt0.config(), "training_excitations": lt0.excitation_labels(),
         "validation": {"measure": "mean over the validation cases of x5(NN-MRC) / x5(exact inverse F+NS)",
                        "cases": list(lt0.validation.labels)},
+        "round_selection": lt0.selection_text(),
         "pairs": summary,
         "spread": {"validation_score_min": float(scores.min()), "validation_score_max": float(scores.max()),
                    "relative_to_mean": float((scores.max() - scores.min()) / scores.mean())},
@@ -147,10 +151,13 @@ def train_nn_mrc(out: str | Path, training: Any, seeds: Sequence[int], *, plant_
             ("Recipe", RECIPE_TEXT + ".\n\nPlant: " + str(plant_desc.get("description", plant_desc)) + ". Frame: "
              + str(frame_desc.get("rule", frame_desc)) + "."),
             ("Training excitations", "\n".join(f"- {e}" for e in lt0.excitation_labels())
-             + "\n\nValidation (scores the rounds): " + ", ".join(lt0.validation.labels) + "."),
-            ("Pairs", md_table(["seed", "kept round", "rounds run", "validation score", "worst case", "stop", "s"],
-                               [(r["seed"], r["best_round"], r["rounds"], r["validation_score"], r["worst_case"],
-                                 r["stop_reason"], r["seconds"]) for r in summary])
+             + "\n\nValidation: " + ", ".join(lt0.validation.labels) + ".\n\nRound selection: "
+             + lt0.selection_text() + "."),
+            ("Pairs", md_table(["seed", "kept round", "rounds run", "round score", "validation score", "worst case",
+                                "training harmonics", "stop", "s"],
+                               [(r["seed"], r["best_round"], r["rounds"], r["round_score"], r["validation_score"],
+                                 r["worst_case"], r["training_harmonics_score"], r["stop_reason"], r["seconds"])
+                                for r in summary])
              + f"\n\nSpread of the validation score over the pairs: {100 * card['spread']['relative_to_mean']:.1f}% "
                "of their mean."),
         ] + [(f"Rounds, seed {s}", _rounds_table(res.rounds, res.best_round))
