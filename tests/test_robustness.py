@@ -18,11 +18,16 @@ from sysid.control.calibration import calibrate
 from sysid.control.controllers import (
     NNMRC,
     ClippedOptimal,
+    ClippedOptimalKF,
     ConstantCurrent,
     Controller,
+    DecentralisedBangBang,
     ExactInverseFNS,
     HeavisideFNS,
     IdealFNS,
+    LyapunovControl,
+    MaximumEnergyDissipation,
+    ModulatedHomogeneousFriction,
     PassiveViscous,
 )
 from sysid.control.excitation import paper_harmonic
@@ -77,7 +82,12 @@ def controllers(cal, loop, nets):
             "clipped_optimal": ClippedOptimal.lqr(loop.frame, r=3e-3, weight="top"),
             "passive_on": ConstantCurrent(current=1.0, name="passive_on"),
             "passive_viscous": PassiveViscous(c=cal.c_opt_formula),
-            "heaviside_fns": HeavisideFNS(g=cal.g_opt_formula)}
+            "heaviside_fns": HeavisideFNS(g=cal.g_opt_formula),
+            "clipped_optimal_kf": ClippedOptimalKF.design(loop.frame, r=3e-3, dt=loop.dt, weight="top"),
+            "modulated_friction": ModulatedHomogeneousFriction(g=cal.g_opt_formula),
+            "lyapunov": LyapunovControl.design(loop.frame),
+            "decentralised_bang_bang": DecentralisedBangBang(c=cal.c_opt_formula),
+            "max_energy_dissipation": MaximumEnergyDissipation(c=cal.c_opt_formula)}
 
 
 def _same(a, b):
@@ -217,6 +227,37 @@ def test_sensor_noise_is_white_gaussian_with_the_stated_deviation(loop):
     np.testing.assert_allclose(e, s * draws[:, 1], rtol=1e-9, atol=1e-15)
     z = normal_stream(5, 200_000).ravel()
     assert np.mean(z**4) == pytest.approx(3.0, abs=5 * math.sqrt(96 / z.size))
+
+
+def test_the_kalman_filter_law_reads_noisy_accelerometers(loop, controllers):
+    """The Kalman-filter clipped-optimal's noise channels are its sensors: with noise on the last ``n`` further
+    channels only, its switching force is ``-K xhat`` of the stated observer fed the recorded accelerations plus
+    exactly those draws of the stream (recomputed in numpy; equal to 1e-9 of the force scale), and its nominal
+    channel RMS there is the floors' acceleration RMS over the window (the scale of a relative noise level; to
+    1e-9, the same samples)."""
+    kf = controllers["clipped_optimal_kf"]
+    exc = paper_harmonic()
+    n = loop.frame.n
+    sc = harmonic_scenario(kf, exc, n_transient=5, n_measure=2, record=True)
+    nom = loop.run([sc])[0]
+    R0 = nom.response
+    win = (R0.time >= sc.window[0] - 1e-9) & (R0.time < sc.window[1] - 1e-9)  # the kernel's window test
+    np.testing.assert_allclose(nom.channel_rms[3 + n:], np.sqrt(np.mean(R0.a[win] ** 2, axis=0)), rtol=1e-9)
+    s = 0.05 * nom.channel_rms[3 + n:]
+    imp = Imperfections(noise_states=(0.0,) * n + tuple(s), seed=21)
+    r = loop.run([harmonic_scenario(kf, exc, n_transient=5, n_measure=2, record=True, imperfections=imp)])[0]
+    R = r.response
+    assert not np.array_equal(r.peaks, nom.peaks)
+    draws = normal_stream(21, R.time.size, 3 + 2 * n)[:, 3 + n:] * s
+    m2, nu = 2 * n, n + 2
+    Ao = kf.observer[: m2 * m2].reshape(m2, m2)
+    Bo = kf.observer[m2 * m2:].reshape(m2, nu)
+    xh = np.zeros(m2)
+    fc = np.empty(R.time.size)
+    for k in range(R.time.size):
+        fc[k] = -kf.gain @ xh
+        xh = Ao @ xh + Bo @ np.concatenate([[R.force[k]], R.a[k] + draws[k], [R.damper_x[k]]])
+    assert np.max(np.abs(fc - R.force_des)) < 1e-9 * np.abs(R.force).max()
 
 
 def test_the_driver_and_the_damper_filter_give_the_two_pole_step_response(loop):

@@ -8,7 +8,8 @@ sample it was computed and drives the damper's current filter with the command i
 Sensor noise
     White Gaussian noise at the controller rate on every channel a controller reads: the damper displacement
     ``x`` [m], velocity ``v`` [m/s] and the measured damper force ``f`` [N], and, for a full-state law
-    (clipped-optimal's LQR), each floor displacement and velocity. Standard deviations are absolute;
+    (clipped-optimal's LQR, Lyapunov control), each floor displacement and velocity, or for the Kalman-filter
+    clipped-optimal each floor's accelerometer [m/s^2]. Standard deviations are absolute;
     :meth:`Imperfections.relative` sets them to a fraction of each channel's RMS in a nominal run
     (:attr:`~sysid.control.simulate.ScenarioResult.channel_rms`). Seeded: the same seed gives the same noise
     on any machine and thread count.
@@ -60,8 +61,9 @@ class Imperfections:
     noise_f : float
         Standard deviation of the damper-force measurement [N].
     noise_states : tuple of float
-        Standard deviations of the ``2n`` state measurements of a full-state law: floor displacements [m],
-        then floor velocities [m/s]; empty: none.
+        Standard deviations of the ``2n`` further channels: for a full-state law the floor displacements [m],
+        then the floor velocities [m/s]; for the Kalman-filter law the last ``n`` are the floors'
+        accelerometers [m/s^2] (the first ``n`` unread); empty: none.
     delay : int
         Computation delay [controller samples].
     driver_hz : float
@@ -134,7 +136,7 @@ class Imperfections:
         return not self.noisy and self.delay == 0 and math.isinf(self.driver_hz)
 
     def noise_row(self, n_floors: int) -> np.ndarray:
-        """Kernel noise row (``MS_*`` layout, length ``3 + 2n``) [m, m/s, N, then the states]."""
+        """Kernel noise row (``MS_*`` layout, length ``3 + 2n``) [m, m/s, N, then the further channels]."""
         row = np.zeros(N_MS_FIXED + 2 * n_floors)
         row[MS_XD], row[MS_VD], row[MS_F] = self.noise_x, self.noise_v, self.noise_f
         if self.noise_states:

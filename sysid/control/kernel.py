@@ -294,11 +294,11 @@ def _stick_slip(n, st, w, A, Bf, Bg, ag, dt, vd, f_slip, f_ns, cap):
 
 
 @nb.njit(cache=True, inline="always")
-def _kalman_lqr(n, st, kg, A, Bf, Bg, ag, ft, xm, fm, kf):
+def _kalman_lqr(n, st, kg, A, Bf, Bg, ag, ft, xm, fm, kf, meas, noisy):
     """``f_c = -K xhat(k)`` and the observer step ``xhat(k+1) = Ao xhat(k) + Bo u(k)`` (gain row layout:
     :func:`~sysid.control.kernel_layout.kf_row_length`), ``u = [f_meas, a_1..a_n, x_d]``: the measured damper
-    force, the floors' absolute accelerations (of the true state and force: ideal accelerometers) and the
-    measured damper displacement."""
+    force, the floors' absolute accelerations (of the true state and force, plus with ``noisy`` the noise of the
+    accelerometer channels ``MS_STATE + n + j``) and the measured damper displacement."""
     m2 = 2 * n
     nu = n + 2
     fc = 0.0
@@ -311,6 +311,8 @@ def _kalman_lqr(n, st, kg, A, Bf, Bg, ag, ft, xm, fm, kf):
         acc = Bf[i] * ft + (Bg[i] + 1.0) * ag
         for m in range(m2):
             acc += A[i, m] * st[m]
+        if noisy:
+            acc += meas[MS_STATE + n + j]
         u[1 + j] = acc
     u[n + 1] = xm
     oA = m2
@@ -412,7 +414,7 @@ def control_step(k, dt, n, st, cs, hist, p, kg, w, dkind, dpar, inv, ref, ba, bb
             for j in range(2 * n):
                 fd -= kg[j] * st[j]
     elif law == LAW_LQR_KF:
-        fd = _kalman_lqr(n, st, kg, A, Bf, Bg, ag, ft, xm, fm, kf)
+        fd = _kalman_lqr(n, st, kg, A, Bf, Bg, ag, ft, xm, fm, kf, meas, noisy)
     elif law == LAW_ABS_VISCOUS:
         fd = p[P_C] * (vm + ws * cs[CS_VG])
     elif law == LAW_MHF:
@@ -509,7 +511,9 @@ def _scenario(n_steps, dt, n_sub, rk_h, n, p, kg, s0, A, Bf, Bg, w, dkind, dpar,
     for c in range(nms):
         if nsd[c] > 0.0:
             noisy = True
-    nread = nms if int(p[P_LAW]) == LAW_LQR else N_MS_FIXED  # the channels the law reads
+    law = int(p[P_LAW])
+    kf_law = law == LAW_LQR_KF
+    nread = nms if law == LAW_LQR or kf_law else N_MS_FIXED  # the channels the law reads
     meas = np.zeros(nms)
     rng = np.empty(1, dtype=np.uint64)
     rng[0] = np.uint64(int(imp[IM_SEED]))
@@ -560,6 +564,8 @@ def _scenario(n_steps, dt, n_sub, rk_h, n, p, kg, s0, A, Bf, Bg, w, dkind, dpar,
                     y = acc
                 if inwin:
                     sq[j] += y * y
+                    # the channel the law reads in this slot: a state, or for the Kalman-filter law an accelerometer
+                    msq[MS_STATE + j] += y * y if kf_law and j >= n else st[j] * st[j]
                     ay = abs(y)
                     if ay > mx[j]:
                         mx[j] = ay
@@ -573,8 +579,6 @@ def _scenario(n_steps, dt, n_sub, rk_h, n, p, kg, s0, A, Bf, Bg, w, dkind, dpar,
                 msq[MS_XD] += xd * xd
                 msq[MS_VD] += vd * vd
                 msq[MS_F] += f * f
-                for j in range(2 * n):
-                    msq[MS_STATE + j] += st[j] * st[j]
                 stats[S_N] += 1.0
                 stats[S_F2] += f * f
                 if abs(f) > stats[S_FMAX]:

@@ -88,7 +88,9 @@ Controller state (``CS_*``, length ``CS_LEN``)::
 Measured channels (``MS_*``, length ``N_MS_FIXED + 2n``; the layout of the sensor-noise row ``NSD[b]`` and of
 the channel sums of squares ``MSQ[b]``): ``MS_XD`` damper displacement [m], ``MS_VD`` damper velocity [m/s],
 ``MS_F`` damper force [N], then from ``MS_STATE`` the ``2n`` states ``x_1..x_n`` [m], ``xdot_1..xdot_n`` [m/s]
-(read by a full-state law, ``LAW_LQR``). ``MSQ`` accumulates the squares of the *true* channels over the
+(read by a full-state law, ``LAW_LQR``); for the Kalman-filter law (``LAW_LQR_KF``) the last ``n`` of them are
+the floors' absolute accelerations ``a_1..a_n`` [m/s^2] instead (its accelerometers; the first ``n`` unread).
+``MSQ`` accumulates the squares of the *true* channels over the
 window (the noise levels of the robustness study are fractions of their RMS).
 
 Imperfection row of a scenario (``IM_*``, length ``IM_LEN``)::
@@ -99,14 +101,14 @@ Imperfection row of a scenario (``IM_*``, length ``IM_LEN``)::
                current filter; inf: ideal driver
     IM_SEED    seed of the sensor noise (an integer below 2^53)
 
-Sensor noise: white and Gaussian at the controller rate with the standard deviations of ``NSD[b]``; when any
-is positive, every channel the law reads gets a draw at every sample, in layout order (the ``N_MS_FIXED``
-damper channels, and for a full-state law the ``2n`` states too), from a SplitMix64 stream seeded by
-``IM_SEED`` (:func:`_splitmix64`; Box-Muller normals in pairs, :func:`normal_stream`), so a seed gives the
-same run whatever thread simulates the scenario. The controller reads the noisy channels (laws, networks, the
+Sensor noise: white and Gaussian at the controller rate with the standard deviations of ``NSD[b]``; when any is
+positive, every channel the law reads gets a draw at every sample, in layout order (the ``N_MS_FIXED`` damper
+channels, and for a full-state or Kalman-filter law the ``2n`` further channels too), from a SplitMix64 stream
+seeded by ``IM_SEED`` (:func:`_splitmix64`; Box-Muller normals in pairs, :func:`normal_stream`), so a seed gives
+the same run whatever thread simulates the scenario. The controller reads the noisy channels (laws, networks, the
 dissipativity test, the exact inverse's motion, clipped-optimal's force); the exact inverse keeps the damper's
-true hysteretic state (an ideal observer); the plant, the statistics and the recorded outputs see the true
-values. Zero noise, zero delay and the ideal driver run exactly the operations of the nominal loop.
+true hysteretic state (an ideal observer); the plant, the statistics and the recorded outputs see the true values.
+Zero noise, zero delay and the ideal driver run exactly the operations of the nominal loop.
 
 Signal history (``CH_*`` rows, a ring buffer of ``H`` samples per row): damper displacement ``CH_X`` [m],
 velocity ``CH_V`` [m/s], desired force ``CH_F`` [N], measured force ``CH_FMEAS`` [N], and the past outputs

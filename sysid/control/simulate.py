@@ -225,8 +225,9 @@ class ScenarioResult:
         The plant's command unit (A or V), for the description.
     channel_rms : ndarray, shape (3 + 2n,) or None
         RMS over the window of the true channels a controller can read (kernel ``MS_*`` layout): damper
-        displacement [m], velocity [m/s] and force [N], then the floor displacements and velocities; the scale of
-        :meth:`~sysid.control.imperfections.Imperfections.relative` noise.
+        displacement [m], velocity [m/s] and force [N], then the floor displacements and velocities (for the
+        Kalman-filter clipped-optimal, the floors' absolute accelerations [m/s^2] in place of the velocities);
+        the scale of :meth:`~sysid.control.imperfections.Imperfections.relative` noise.
     """
 
     scenario: Scenario

@@ -605,8 +605,9 @@ def _robustness_lines(p: dict) -> list[str]:
             f"  - covariance of the `mismatch` and `realistic` plants: {cv['description']} "
             f"({r['mismatch_draws_clipped']} of {cfg['n_plants']} mismatch draws clipped to the card's bounds);",
             *(f"  - `{k}`: {v};" for k, v in sc.items()),
-            "  - sensor noise is white at the controller rate on x, v and the measured force (and on every state of "
-            "clipped-optimal's full-state law), a fraction of each channel's RMS in the controller's own nominal run."]
+            "  - sensor noise is white at the controller rate on x, v and the measured force (and on every state the "
+            "full-state laws read, clipped-optimal's and Lyapunov control's, and on every floor accelerometer of the "
+            "Kalman-filter clipped-optimal), a fraction of each channel's RMS in the controller's own nominal run."]
 
 
 def _readme(res: dict, figs: list[str]) -> str:
