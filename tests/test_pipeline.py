@@ -22,13 +22,15 @@ def test_quick_pipeline_writes_every_card_and_index(quick_reports):
         recipe = json.loads((out / chain / "card.json").read_text())
         assert recipe["model_type"] == "nn_mrc_recipe" and recipe["pairs"][0]["seed"] == 0
         rows = recipe["rounds"]["0"]
-        # round 0 learns the expert's states, round 1 those NN-MRC met; the kept round has the best validation score
+        # round 0 learns the expert's states, round 1 those NN-MRC met; the kept round has the best round score
         assert [r["round"] for r in rows] == [0, 1] and rows[1]["total_inv_samples"] > rows[0]["total_inv_samples"]
         best = recipe["pairs"][0]["best_round"]
         assert rows[best]["score"] == min(r["score"] for r in rows)
         inv = json.loads((out / chain / "inverse" / "model" / "card.json").read_text())
         assert inv["closed_loop"]["force_history"] == "measured" and inv["fs_hz"] == 1000.0
-        assert inv["closed_loop"]["validation"]["score"] == pytest.approx(rows[best]["score"], rel=1e-12)
+        # the round score is the worse of the validation and training-harmonic scores; the card keeps the first
+        assert rows[best]["score"] == max(rows[best]["validation_score"], rows[best]["band_score"])
+        assert inv["closed_loop"]["validation"]["score"] == pytest.approx(rows[best]["validation_score"], rel=1e-12)
     res = json.loads((out / "closed-loop" / "results.json").read_text())
     for k in ("passive_viscous", "passive_off", "passive_on", "mr_viscous", "nn_mrc", "ideal_fns",
               "exact_inverse_fns", "clipped_optimal"):
