@@ -326,15 +326,17 @@ class LoopTraining:
             added = stats["samples"]
             # the states this round's networks visit: the next round's data, and the round's loop measures
             r_new, i_new, stats = self._gather(self.nn_mrc(ref, inv))
+            # no training harmonic: no band score; a diverged one: the round cannot be kept (its score is inf)
             band = stats["harmonic_x5"] / expert_x5
-            band_ok = bool(band.size) and bool(np.all(np.isfinite(band)))
-            band_mean = float(band.mean()) if band_ok else (math.inf if band.size else math.nan)
-            score = max(val["score"], band_mean) if self.select == "validation+band" and band.size else val["score"]
+            band_mean = float(band.mean()) if band.size and np.all(np.isfinite(band)) else None
+            band_max = float(band.max()) if band_mean is not None else None
+            score = val["score"]
+            if self.select == "validation+band" and band.size:
+                score = max(score, math.inf if band_mean is None else band_mean)
             row = {"round": k, "states_from": "exact inverse F+NS (expert)" if k == 0 else f"NN-MRC of round {k - 1}",
                    "added_samples": added, "total_ref_samples": _n(ref_data),
                    "total_inv_samples": _n(inv_data), "score": score, "validation_score": val["score"],
-                   "max_ratio": val["max_ratio"], "band_score": band_mean,
-                   "band_max_ratio": float(band.max()) if band_ok else band_mean,
+                   "max_ratio": val["max_ratio"], "band_score": band_mean, "band_max_ratio": band_max,
                    "band_x5": [float(x) for x in stats["harmonic_x5"]],
                    "validation": val, "reference_training": ref.result_.summary(),
                    "inverse_training": inv.result_.summary(), "law_deviation": stats["law_deviation"],
@@ -350,8 +352,10 @@ class LoopTraining:
                 stop = (f"{stale} rounds in a row did not lower the round score by {100 * self.min_gain:g}% "
                         f"(rounds {k - stale + 1}-{k})")
                 more = False
+            band_text = ("no training harmonic" if not band.size else "a training harmonic diverged"
+                         if band_mean is None else f"training harmonics {band_mean:.4f}, worst {band_max:.4f}")
             self.say(f"round {k}: score {score:.4f} (validation {val['score']:.4f}, worst {val['max_ratio']:.4f}; "
-                     f"training harmonics {band_mean:.4f}, worst {row['band_max_ratio']:.4f}), law deviation "
+                     f"{band_text}), law deviation "
                      f"{stats['law_deviation']:.3f}, tracking error {stats['force_tracking_error']:.3f}, "
                      f"{row['total_inv_samples']} samples, {row['seconds']:.0f} s")
             if not more:

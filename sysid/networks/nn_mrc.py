@@ -41,9 +41,9 @@ def _rounds_table(rows: Sequence[dict[str, Any]], best: int) -> str:
         ["round", "states from", "samples (total)", "round score", "validation score", "worst case",
          "training harmonics", "worst harmonic", "law deviation", "force-tracking error", "reference stop",
          "inverse stop", "kept"],
-        [(r["round"], r["states_from"], r["total_inv_samples"], r["score"], r.get("validation_score", r["score"]),
-          r["max_ratio"], r.get("band_score"), r.get("band_max_ratio"), r.get("law_deviation"),
-          r.get("force_tracking_error"),
+        [(r["round"], r["states_from"], r["total_inv_samples"], r["score"], r["validation_score"],
+          r["max_ratio"], r["band_score"], r["band_max_ratio"], r["law_deviation"],
+          r["force_tracking_error"],
           f"{r['reference_training']['stop_reason']} (best {r['reference_training']['best_epoch']} of "
           f"{r['reference_training']['epochs']})",
           f"{r['inverse_training']['stop_reason']} (best {r['inverse_training']['best_epoch']} of "
@@ -96,8 +96,8 @@ def train_nn_mrc(out: str | Path, training: Any, seeds: Sequence[int], *, plant_
     for s, res in zip(seeds, results, strict=True):
         best = res.rounds[res.best_round]
         summary.append({"seed": s, "best_round": res.best_round, "rounds": len(res.rounds),
-                        "round_score": best["score"], "validation_score": best.get("validation_score", best["score"]),
-                        "training_harmonics_score": best.get("band_score"), "worst_case": best["max_ratio"],
+                        "round_score": best["score"], "validation_score": best["validation_score"],
+                        "training_harmonics_score": best["band_score"], "worst_case": best["max_ratio"],
                         "stop_reason": res.stop_reason, "seconds": res.rounds[-1]["seconds"]})
     scores = np.array([r["validation_score"] for r in summary])
     card = {
