@@ -554,3 +554,20 @@ def test_kalman_clipped_optimal_runs_the_observer_it_states_and_estimates_the_st
     assert res[1].metrics()["x5"] == pytest.approx(res[0].metrics()["x5"], rel=0.10)
     with pytest.raises(DataError, match="design it for this frame"):
         kf.kernel_gain(n + 1, loop.dt)
+
+
+@pytest.mark.parametrize("ratio", [0.8, 1.0, 1.2])
+def test_bare_frame_matches_its_transfer_function(loop, ratio):
+    """The uncontrolled row of the evaluation: the bare frame under harmonic ground acceleration reaches the
+    steady amplitude of its transfer function, X = (K - w^2 M + i w C)^-1 (-M 1 a), and the absolute top-floor
+    acceleration |a - w^2 X_5|. Tolerance 0.5%: 200 transient cycles leave no start-up (e^-25 at 2% damping);
+    what remains is the integrator's and the 1 kHz excitation's phase error, which the resonance amplifies to
+    0.17% at f1 (measured)."""
+    fr = loop.frame
+    a, om = 0.5, ratio * loop.omega1
+    m = loop.run([harmonic_scenario(NoDamper(), Harmonic(a, om), n_transient=200, n_measure=5)])[0].metrics()
+    X = np.linalg.solve(fr.K() - om**2 * fr.M() + 1j * om * fr.C(), -fr.M() @ np.ones(fr.n) * a)
+    assert m["x1"] == pytest.approx(abs(X[0]), rel=5e-3)
+    assert m["x5"] == pytest.approx(abs(X[-1]), rel=5e-3)
+    assert m["a5"] == pytest.approx(abs(a - om**2 * X[-1]), rel=5e-3)
+    assert m["damper"]["force_max"] == 0.0

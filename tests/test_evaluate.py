@@ -304,7 +304,7 @@ def test_stress_cases_hold_the_benchmark_measures_and_a_linear_damper_is_linear(
     st = res["stress"]
     kinds = [c["kind"] for c in st["cases"]]
     assert kinds == ["random", "random", "earthquake"]
-    assert set(st["controllers"]) == set(CONTROLLER_KEYS)
+    assert set(st["controllers"]) == set(CONTROLLER_KEYS) - {"uncontrolled"}  # the reference of every J
     u = st["uncontrolled"]
     assert u[1]["drift_peak"] == pytest.approx(4 * u[0]["drift_peak"], rel=2e-5)
     assert u[1]["shear_rms"] == pytest.approx(4 * u[0]["shear_rms"], rel=2e-5)
@@ -348,3 +348,26 @@ def test_cli_runs_a_users_ground_motion_and_refuses_a_malformed_one(nets, tmp_pa
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "bad.AT2" in err and "line 4" in err
     assert not (tmp_path / "out2").exists()
+
+
+def test_the_uncontrolled_frame_is_a_row_of_every_table_and_never_a_passive_candidate(report):
+    """The bare frame is the first row of the harmonic, sweep, random and acceleration tables, with no damper
+    force; it never stands as the best passive damper. Truth: its harmonic x5 and a5 are the steady amplitudes of
+    its transfer function (tolerance 0.5%: the transient chosen leaves at most 0.1% start-up)."""
+    res, out = report
+    for group in ("harmonic", "sweep", "random"):
+        assert next(iter(res[group])) == "uncontrolled"
+    h = res["harmonic"]["uncontrolled"]
+    assert h["damper"]["force_max"] == 0.0 and res["random"]["uncontrolled"]["damper"]["force_max"] == 0.0
+    assert res["random_best_passive"]["controller"] != "uncontrolled"
+    p = res["protocol"]["harmonic"]
+    assert p["n_transient_bare_frame"] >= 300  # 0.5% damping of the first mode
+    fr = reference_frame()
+    a, om = p["accel_amplitude_m_s2"], p["omega_rad_s"]
+    X = np.linalg.solve(fr.K() - om**2 * fr.M() + 1j * om * fr.C(), -fr.M() @ np.ones(fr.n) * a)
+    assert h["x5"] == pytest.approx(abs(X[-1]), rel=5e-3)
+    assert h["a5"] == pytest.approx(abs(a - om**2 * X[-1]), rel=5e-3)
+    text = (out / "README.md").read_text()
+    for title in ("## Random excitation", "## Accelerations", "## All controllers"):
+        section = text.split(title, 1)[1].split("\n## ", 1)[0]
+        assert "| uncontrolled |" in section, title

@@ -276,6 +276,10 @@ _GAINS = ("g_formula", "g_exact")
 
 #: every controller of the evaluation, in report order
 REGISTRY: tuple[ControllerEntry, ...] = (
+    ControllerEntry("uncontrolled", "Uncontrolled frame (no damper)", C.NoDamper,
+                    lambda ctx: {"none": C.NoDamper(name="uncontrolled")},
+                    Headline("only", selection="the bare frame: the reference of every benchmark ratio, never a "
+                                               "candidate of the best passive damper")),
     ControllerEntry("passive_viscous", "Passive viscous (ideal)", C.PassiveViscous, _viscous(C.PassiveViscous),
                     Headline("harmonic", selection="lower harmonic x5 of c_formula / c_exact"),
                     record=True, random_variants=True, robustness=4, selection_rank=0),

@@ -62,9 +62,9 @@ def random_table(res: dict) -> str:
     for c, r in R.items():
         recs = r.get("records") or []
         rows.append([c, r["variant"], _mm(r["x5_rms"]), _mm(r.get("x5_rms_std")), r["a1_rms"], r["a5_rms"],
-                     ", ".join(fmt(1e3 * e["x5_rms"], 3) for e in recs)])
+                     r["damper"]["force_max"], ", ".join(fmt(1e3 * e["x5_rms"], 3) for e in recs)])
     head = ["controller", "variant", "x5 RMS [mm]", "std [mm]", "a1 RMS [m/s2]", "a5 RMS [m/s2]",
-            f"x5 RMS per record [mm] (seeds {', '.join(map(str, seeds))})"]
+            "peak force [N] (mean of records)", f"x5 RMS per record [mm] (seeds {', '.join(map(str, seeds))})"]
     return md_table(head, rows, digits=3)
 
 
@@ -296,7 +296,13 @@ def tables_body(res: dict) -> str:
                   "control benchmarks; below 1 is better). Random: Kanai-Tajimi records at each RMS level; "
                   "earthquake-like: filtered noise under a time envelope at each peak ground acceleration; "
                   "own records: `--ground-motion`. Per case the mean over its records. RMS measures (J4-J6), base "
-                  "shear and the per-case damper statistics are in `results.json` (`stress`).", "",
+                  "shear and the per-case damper statistics are in `results.json` (`stress`). Every J of a column "
+                  "shares the uncontrolled frame's response as its denominator: on short stationary records a "
+                  "frame whose first mode has little damping of its own responds with much scatter from record to "
+                  "record (its RMS over 120 s of the reference frame, 0.5% damped, lay at 0.67-1.14 of its "
+                  "stationary value on four records, `docs/experiments/bare_frame_scatter.py`), so compare "
+                  "controllers within a column; the earthquake-like "
+                  "records start from rest by nature.", "",
                   stress_table(res), "",
                   ("The damper's envelope in its card's training data: stroke "
                    f"{fmt(1e3 * env['stroke_m'], 3) if env.get('stroke_m') else '-'} mm, velocity "
@@ -637,7 +643,9 @@ def _readme(res: dict, figs: list[str]) -> str:
         f"- Harmonic case: base displacement {1e3 * p['harmonic']['base_displacement_m']:.2f} mm at "
         f"{p['harmonic']['omega_rad_s']:g} rad/s ({p['harmonic']['frequency_ratio']:.3f} f1, "
         f"{p['harmonic']['accel_amplitude_m_s2']:.3f} m/s^2); {p['harmonic']['n_transient']} transient cycles "
-        f"({p['harmonic']['n_transient_mr_const']} for the constant-current MR cases), then "
+        f"({p['harmonic']['n_transient_mr_const']} for the constant-current MR cases"
+        + (f", {p['harmonic']['n_transient_bare_frame']} for the uncontrolled frame, whose first mode has only "
+           "the frame's own damping" if p["harmonic"].get("n_transient_bare_frame") else "") + "), then "
         f"{p['harmonic']['n_measure']} measured cycles: J = sqrt(mean_k p_k^2), p_k the cycle peak.",
         f"- Sweep: {len(p['sweep']['ratios'])} frequencies over {p['sweep']['ratios'][0]:.2f}-"
         f"{p['sweep']['ratios'][-1]:.2f} f1 at the constant base-acceleration amplitude "

@@ -7,6 +7,7 @@ cases have run, its headline variant picked by the entry's :class:`~sysid.contro
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -14,7 +15,7 @@ from typing import TYPE_CHECKING
 from sysid._errors import SysidError
 from sysid.control.calibration import Calibration
 from sysid.control.controllers import Controller
-from sysid.control.kernel_layout import REAL_MR_CONST
+from sysid.control.kernel_layout import LAW_NONE, REAL_MR_CONST
 from sysid.control.plant import Plant
 from sysid.control.policy import MLPPolicy
 from sysid.control.registry import ControllerEntry, Headline, VariantContext, entries
@@ -23,7 +24,7 @@ from sysid.control.structure import ShearFrame
 if TYPE_CHECKING:
     from sysid.evaluate.protocol import EvalConfig
 
-__all__ = ["Family", "build_families", "choose_headlines"]
+__all__ = ["BARE_FRAME_STARTUP", "Family", "bare_frame_transient", "build_families", "choose_headlines"]
 
 
 @dataclass
@@ -48,12 +49,29 @@ class Family:
         return self.entry.headline
 
 
+#: the bare frame's start-up left in its harmonic measurement, at most (relative)
+BARE_FRAME_STARTUP = 1e-3
+
+#: the highest excitation frequency of the protocol over f1 (the sweep's end)
+_HIGHEST_RATIO = 1.4
+
+
+def bare_frame_transient(frame: ShearFrame) -> int:
+    """Transient cycles [-] after which the bare frame's start-up has decayed to :data:`BARE_FRAME_STARTUP` of
+    its steady response at every protocol frequency: its first mode decays as ``exp(-zeta1 omega1 t)``, so
+    ``n = ln(1 / startup) / (2 pi zeta1) x omega / omega1`` (about 310 cycles at 0.5% damping and 1.4 f1)."""
+    zeta1 = float(frame.modal().damping_ratios[0])
+    return int(math.ceil(math.log(1.0 / BARE_FRAME_STARTUP) / (2.0 * math.pi * zeta1) * _HIGHEST_RATIO))
+
+
 def _family(key: str, e: ControllerEntry, ctx: VariantContext, cfg: EvalConfig, record: bool) -> Family | None:
     variants = e.variants(ctx)
     if not variants:
         return None
     # the constant-current MR cases are lightly damped near their locked resonance: a longer transient
     nt = cfg.n_transient_mr_const if e.cls.realisation == REAL_MR_CONST else cfg.n_transient
+    if e.cls.law == LAW_NONE:
+        nt = max(nt, bare_frame_transient(ctx.frame))
     return Family(key, e, variants, nt, record, info=e.info(ctx) if e.info is not None else {})
 
 

@@ -115,7 +115,7 @@ def run_stress(cl: ClosedLoop, families: dict[str, Any], cases: Sequence[StressC
         quantities ``extrapolated`` beyond the card's envelope), ``protocol`` and ``measures`` (the keys).
     """
     t0 = time.perf_counter()
-    heads = {k: f.variants[f.headline] for k, f in families.items()}
+    heads = {k: f.variants[f.headline] for k, f in families.items() if f.entry.cls is not NoDamper}
     ctls = {"uncontrolled": NoDamper(), **heads}
     env = envelope_of(cl.plant)
     rng = cl.plant.command_range
@@ -177,7 +177,7 @@ def run_unidentified(cl: ClosedLoop, families: dict[str, Any], exc: Any, cfg: An
     if not card.unidentified_filter:
         return None
     t0 = time.perf_counter()
-    heads = {k: f.variants[f.headline] for k, f in families.items()}
+    heads = {k: f.variants[f.headline] for k, f in families.items() if f.entry.cls is not NoDamper}
     plants = [replace(cl.plant.model, eta=float(e)) for e in ETA_RANGE]
     scs, keys = [], []
     for k, c in heads.items():
