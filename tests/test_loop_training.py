@@ -131,3 +131,32 @@ def test_validation_only_selection_scores_the_validation_records(tiny):
     assert rows[0]["score"] == rows[0]["validation_score"] and np.isfinite(rows[0]["band_score"])
     with pytest.raises(SysidError, match="select must be"):
         LoopTraining(t.loop, t.validation, select="band")
+
+
+def test_each_round_keeps_the_inverse_candidate_of_the_lowest_round_score(tiny):
+    """Every round trains one inverse network per candidate seed and keeps the one of the lowest round score
+    with the round's reference network; that candidate's score, from its own runs of the training harmonics,
+    equals the round's score from the runs that gather the next round's states (the same scenarios: rtol 1e-12)."""
+    make, res = tiny
+    t = make()
+    assert t.inverse_seeds() == [3, 1003, 2003]
+    for r in res.rounds:
+        cands = r["inverse_candidates"]
+        assert [c["seed"] for c in cands] == t.inverse_seeds()
+        chosen = [c for c in cands if c["chosen"]]
+        assert len(chosen) == 1 and chosen[0]["score"] == min(c["score"] for c in cands)
+        assert r["inverse_seed"] == chosen[0]["seed"]
+        assert chosen[0]["validation_score"] == r["validation_score"]
+        np.testing.assert_allclose(chosen[0]["score"], r["score"], rtol=1e-12)
+        for c in cands:
+            assert c["score"] == max(c["validation_score"], c["band_score"])
+
+
+def test_one_inverse_candidate_is_the_runs_seed_and_none_is_refused(tiny):
+    make, _ = tiny
+    t = make()
+    t.inverse_candidates, t.rounds = 1, 0
+    rows = t.fit().rounds
+    assert [c["seed"] for c in rows[0]["inverse_candidates"]] == [3] and rows[0]["inverse_seed"] == 3
+    with pytest.raises(SysidError, match="at least one inverse network"):
+        LoopTraining(t.loop, t.validation, inverse_candidates=0)

@@ -29,6 +29,13 @@ reach. This module trains them where they are used, by dataset aggregation (DAgg
    the loop they close behaves. ``select="validation"`` scores the validation records only. The round with the
    lowest round score is kept; aggregation stops after ``rounds``, or after ``patience`` rounds in a row that do
    not improve it by ``min_gain``.
+4. **Inverse candidates.** The inverse network's loop behaviour is not fixed by its fit to the labels: on the
+   same round-0 data of the UTFSM card, six initialisations gave round scores from 1.02 to 1.74 at training
+   losses within 25% of each other, and the loss did not rank them (``docs/experiments/loop_sensitivity.py``).
+   So each round trains ``inverse_candidates`` inverse networks from the seeds ``seed``, ``seed + 1000``, ...,
+   scores each with the round's reference network by the round score above (validation records and training
+   harmonics: never an acceptance case) and keeps the lowest. The reference network is trained once per round:
+   swapping the networks of two runs showed that the inverse network carries the spread.
 
 Labels, at every recorded sample ``k`` of a run (the damper's displacement ``x``, velocity ``v``, Bouc-Wen
 state ``z`` (and ``y`` of a Spencer plant) and the desired force ``f_des`` the loop asked for):
@@ -84,6 +91,8 @@ TRAINING_ACCELS = (0.7, 1.3)
 #: seeds of the training random records (one per intensity) and of the earthquake-like records (validation:
 #: 101-104; evaluation: 0-4, 1000+ and 2000+, and it refuses these)
 TRAINING_SEEDS = (201, 202, 203, 251)
+#: the step between the initialisation seeds of a round's inverse candidates
+CANDIDATE_SEED_STEP = 1000
 
 
 def training_excitations(omega1: float, *, dt: float, ratios: Sequence[float] = TRAINING_RATIOS,
@@ -181,6 +190,9 @@ class LoopTraining:
     select : {"validation+band", "validation"}
         The round score: the larger of the validation score and the training-harmonic score, or the validation
         score alone (module docstring).
+    inverse_candidates : int
+        Inverse networks trained per round, from the seeds of :meth:`inverse_seeds`; the one of the lowest round
+        score with the round's reference network is the round's (module docstring). 1: the run's seed only.
     threads : int, optional
         numba threads of the loop.
     say : callable
@@ -210,6 +222,7 @@ class LoopTraining:
     random_rms: tuple[float, ...] = (0.15, 0.3, 0.6)
     pgas: tuple[float, ...] = (0.5, 1.0)
     select: str = "validation+band"
+    inverse_candidates: int = 3
     threads: int | None = None
     say: Callable[[str], None] = field(default=lambda s: None, repr=False)
 
@@ -218,6 +231,9 @@ class LoopTraining:
             raise DataError(f"rounds = {self.rounds}: give 0 or more aggregation rounds")
         if self.gain not in ("formula", "exact"):
             raise DataError(f"gain must be 'formula' or 'exact', got {self.gain!r}")
+        if int(self.inverse_candidates) < 1:
+            raise DataError(f"inverse_candidates = {self.inverse_candidates}: train at least one inverse network "
+                            "per round")
         if self.select not in ("validation", "validation+band"):
             raise DataError(f"select must be 'validation' or 'validation+band', got {self.select!r}")
         cal = calibrate(self.loop.frame)
@@ -280,18 +296,69 @@ class LoopTraining:
         return LMOptions(epochs=self.epochs, max_fail=None, patience=20, tol=1e-4)
 
     def _train(self, ref_data: list[dict], inv_data: list[dict]) -> tuple[Any, Any]:
+        """Both networks from the run's seed."""
+        return self._train_reference(ref_data), self._train_inverse(inv_data, self.seed)
+
+    def _train_reference(self, ref_data: list[dict]) -> Any:
         ref = make_reference_model(lags=self.ref_lags, lag_step=self.ref_lag_step, hidden=self.ref_hidden,
                                    seed=self.seed, lm=self._lm(), sample_stride=self.ref_stride, normalize="minmax")
         ref.fit(ref_data)
+        return ref
+
+    def inverse_seeds(self) -> list[int]:
+        """The initialisation seeds of the inverse candidates: ``seed``, ``seed + 1000``, ..."""
+        return [int(self.seed) + CANDIDATE_SEED_STEP * j for j in range(int(self.inverse_candidates))]
+
+    def _train_inverse(self, inv_data: list[dict], seed: int) -> Any:
         names = [k for k in INVERSE_INPUTS if k in self.inv_lags]
         units = {"x": "m", "v": "m/s", "f": "N", "f_meas": "N", "i": self.loop.plant.command_unit}
         inv = NARXRegressor(inputs=names, output="i",
                             lags=dict(self.inv_lags), transforms=dict(self.inv_transforms), hidden=self.inv_hidden,
                             clip=(float(self.loop.plant.off), float(self.loop.plant.on)),
                             units={k: units[k] for k in [*names, "i"]},
-                            seed=self.seed, lm=self._lm(), sample_stride=self.stride, normalize="minmax")
+                            seed=seed, lm=self._lm(), sample_stride=self.stride, normalize="minmax")
         inv.fit([{k: d[k] for k in [*inv.inputs, "i"]} for d in inv_data])
-        return ref, inv
+        return inv
+
+    def _harmonic_x5(self, make: Callable[[float], Any]) -> np.ndarray:
+        """x5 [m] of the controller ``make(g)`` on the training harmonics (nothing recorded)."""
+        scs = [harmonic_scenario(make(g), e, n_transient=self.n_transient, n_measure=self.n_measure)
+               for g in self.gains for e in self.harm]
+        return np.array([r.metrics()["x5"] for r in self.loop.run(scs, threads=self.threads)])
+
+    def _score(self, val: dict, harmonic_x5: np.ndarray) -> tuple[float, float | None, float | None]:
+        """The round score of a pair from its validation result and its training-harmonic x5 (module docstring):
+        ``(score, band mean, band max)``; a diverged training harmonic gives ``inf`` and no band values."""
+        band = harmonic_x5 / self._expert_x5
+        band_mean = float(band.mean()) if band.size and np.all(np.isfinite(band)) else None
+        band_max = float(band.max()) if band_mean is not None else None
+        score = val["score"]
+        if self.select == "validation+band" and band.size:
+            score = max(score, math.inf if band_mean is None else band_mean)
+        return score, band_mean, band_max
+
+    def _inverse(self, ref: Any, inv_data: list[dict]) -> tuple[Any, dict, list[dict]]:
+        """The round's inverse network: each candidate trained and scored with the round's reference network;
+        the lowest round score wins (ties: the first). Returns it, its validation result and the candidates'
+        rows."""
+        best: tuple[float, Any, dict, int] | None = None
+        rows = []
+        for j, s in enumerate(self.inverse_seeds()):
+            inv = self._train_inverse(inv_data, s)
+            pr, pi = self.policies(ref, inv)
+            val = self.validation.evaluate_pair(pr, pi)
+            if self.inverse_candidates > 1:
+                score, band_mean, _ = self._score(val, self._harmonic_x5(self.nn_mrc(ref, inv)))
+            else:  # one candidate: nothing to choose, no extra run
+                score, band_mean = val["score"], None
+            rows.append({"seed": s, "score": score, "validation_score": val["score"], "band_score": band_mean,
+                         "inverse_stop": inv.result_.summary().get("stop_reason")})
+            if best is None or score < best[0]:
+                best = (score, inv, val, j)
+        assert best is not None
+        for j, r in enumerate(rows):
+            r["chosen"] = j == best[3]
+        return best[1], best[2], rows
 
     def policies(self, ref: Any, inv: Any) -> tuple[Any, Any]:
         """The two networks as loop policies (the inverse reading the desired-force history)."""
@@ -309,8 +376,8 @@ class LoopTraining:
         """Round 0 on the expert's states, then aggregation rounds while the round score improves."""
         t0 = time.perf_counter()
         ref_data, inv_data, stats = self._gather(lambda g: ExactInverseFNS(g=g))
-        expert_x5 = stats["harmonic_x5"]
-        self.expert_x5_ = [float(x) for x in expert_x5]
+        self._expert_x5 = stats["harmonic_x5"]
+        self.expert_x5_ = [float(x) for x in self._expert_x5]
         self._stroke = max(float(np.abs(d["x"]).max()) for d in ref_data)
         self._velocity = max(float(np.abs(d["v"]).max()) for d in ref_data)
         base_ref, base_inv = self._base()
@@ -320,24 +387,20 @@ class LoopTraining:
         rows: list[dict[str, Any]] = []
         stop = f"the round cap ({self.rounds} aggregation rounds)"
         for k in range(self.rounds + 1):
-            ref, inv = self._train(ref_data, inv_data)
-            pr, pi = self.policies(ref, inv)
-            val = self.validation.evaluate_pair(pr, pi)
+            ref = self._train_reference(ref_data)
+            inv, val, cands = self._inverse(ref, inv_data)
             added = stats["samples"]
             # the states this round's networks visit: the next round's data, and the round's loop measures
             r_new, i_new, stats = self._gather(self.nn_mrc(ref, inv))
             # no training harmonic: no band score; a diverged one: the round cannot be kept (its score is inf)
-            band = stats["harmonic_x5"] / expert_x5
-            band_mean = float(band.mean()) if band.size and np.all(np.isfinite(band)) else None
-            band_max = float(band.max()) if band_mean is not None else None
-            score = val["score"]
-            if self.select == "validation+band" and band.size:
-                score = max(score, math.inf if band_mean is None else band_mean)
+            score, band_mean, band_max = self._score(val, stats["harmonic_x5"])
+            band = stats["harmonic_x5"]
             row = {"round": k, "states_from": "exact inverse F+NS (expert)" if k == 0 else f"NN-MRC of round {k - 1}",
                    "added_samples": added, "total_ref_samples": _n(ref_data),
                    "total_inv_samples": _n(inv_data), "score": score, "validation_score": val["score"],
                    "max_ratio": val["max_ratio"], "band_score": band_mean, "band_max_ratio": band_max,
                    "band_x5": [float(x) for x in stats["harmonic_x5"]],
+                   "inverse_candidates": cands, "inverse_seed": int(inv.seed),
                    "validation": val, "reference_training": ref.result_.summary(),
                    "inverse_training": inv.result_.summary(), "law_deviation": stats["law_deviation"],
                    "force_tracking_error": stats["force_tracking_error"], "seconds": time.perf_counter() - t0}
@@ -354,6 +417,9 @@ class LoopTraining:
                 more = False
             band_text = ("no training harmonic" if not band.size else "a training harmonic diverged"
                          if band_mean is None else f"training harmonics {band_mean:.4f}, worst {band_max:.4f}")
+            if len(cands) > 1:
+                self.say(f"round {k}: inverse candidates " + ", ".join(
+                    f"seed {c['seed']} {c['score']:.4f}" + (" (chosen)" if c["chosen"] else "") for c in cands))
             self.say(f"round {k}: score {score:.4f} (validation {val['score']:.4f}, worst {val['max_ratio']:.4f}; "
                      f"{band_text}), law deviation "
                      f"{stats['law_deviation']:.3f}, tracking error {stats['force_tracking_error']:.3f}, "

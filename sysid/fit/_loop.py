@@ -27,10 +27,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=300, help="LM epoch cap per training (default 300)")
     p.add_argument("--stride", type=int, default=10,
                    help="inverse network: train on every k-th regressor row (default 10; the reference network: 4k)")
+    p.add_argument("--inverse-candidates", type=int, default=3, metavar="N",
+                   help="inverse networks trained per round from different initialisations; the one of the lowest "
+                        "loop score with the round's reference network is kept (default 3; --quick: 1)")
     p.add_argument("--fs", type=float, default=None, metavar="HZ",
                    help="controller rate (default: 1000 Hz, or the rate of a card that records its data's rate)")
     p.add_argument("--quick", action="store_true",
-                   help="small budgets: one round, 60 epochs, stride 20, four training harmonics, two records")
+                   help="small budgets: one round, 60 epochs, stride 20, one inverse candidate, four training "
+                        "harmonics, two records")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no per-round progress lines")
     p.set_defaults(run=run)
@@ -48,9 +52,10 @@ def run(a: argparse.Namespace) -> int:
     seeds = [int(s) for s in parse_floats(a.seeds, "seeds")]
     if not seeds or len(set(seeds)) != len(seeds) or seeds != parse_floats(a.seeds, "seeds"):
         raise DataError(f"--seeds {a.seeds!r}: give distinct integer seeds, e.g. 0,1,2")
-    if a.rounds < 0 or a.epochs < 1 or a.stride < 1:
-        raise DataError("--rounds must be >= 0, --epochs and --stride >= 1")
+    if a.rounds < 0 or a.epochs < 1 or a.stride < 1 or a.inverse_candidates < 1:
+        raise DataError("--rounds must be >= 0, --epochs, --stride and --inverse-candidates >= 1")
     rounds, epochs, stride = (1, 60, 20) if a.quick else (a.rounds, a.epochs, a.stride)
+    n_inv = 1 if a.quick else a.inverse_candidates
     ref_stride = 4 * stride
     plant = load_plant(a.damper)
     frame, frame_desc = resolve_frame(a.frame, plant)
@@ -67,7 +72,7 @@ def run(a: argparse.Namespace) -> int:
         # the quick run: two harmonic frequencies (both amplitudes), one random and one earthquake-like record
         small = {"ratios": (0.937, 1.163), "random_rms": (0.3,), "pgas": (1.0,)} if a.quick else {}
         return LoopTraining(loop, val, rounds=rounds, epochs=epochs, stride=stride, ref_stride=ref_stride, seed=seed,
-                            say=say, **small)
+                            inverse_candidates=n_inv, say=say, **small)
 
     card = train_nn_mrc(a.out, training, seeds, plant_desc=plant.to_dict(), frame_desc=frame_desc)
     print(f"wrote {a.out}: " + "; ".join(f"seed {p['seed']} validation {p['validation_score']:.4f} "

@@ -29,7 +29,9 @@ __all__ = ["RECIPE_TEXT", "train_nn_mrc"]
 RECIPE_TEXT = ("loop-trained (DAgger): round 0 on the states of the exact Bouc-Wen inverse tracking the F+NS law, "
                "then rounds on the states NN-MRC itself visits, labelled by the F+NS law (reference network) and by "
                "the exact inverse of the plant card (inverse network), aggregated and retrained while the round's "
-               "loop score (validation records and training harmonics) improves")
+               "loop score (validation records and training harmonics) improves; in each round several inverse "
+               "networks are trained from different initialisations and the one of the lowest loop score with the "
+               "round's reference network is kept")
 
 
 def _folder(root: Path, role: str, k: int) -> Path:
@@ -40,15 +42,23 @@ def _rounds_table(rows: Sequence[dict[str, Any]], best: int) -> str:
     return md_table(
         ["round", "states from", "samples (total)", "round score", "validation score", "worst case",
          "training harmonics", "worst harmonic", "law deviation", "force-tracking error", "reference stop",
-         "inverse stop", "kept"],
+         "inverse stop", "inverse candidates: seed score", "kept"],
         [(r["round"], r["states_from"], r["total_inv_samples"], r["score"], r["validation_score"],
           r["max_ratio"], r["band_score"], r["band_max_ratio"], r["law_deviation"],
           r["force_tracking_error"],
           f"{r['reference_training']['stop_reason']} (best {r['reference_training']['best_epoch']} of "
           f"{r['reference_training']['epochs']})",
           f"{r['inverse_training']['stop_reason']} (best {r['inverse_training']['best_epoch']} of "
-          f"{r['inverse_training']['epochs']})", "yes" if r["round"] == best else "")
+          f"{r['inverse_training']['epochs']})", _candidates_text(r.get("inverse_candidates") or []),
+          "yes" if r["round"] == best else "")
          for r in rows])
+
+
+def _candidates_text(cands: Sequence[dict[str, Any]]) -> str:
+    """The round's inverse candidates: seed and round score, the chosen one starred."""
+    if len(cands) < 2:
+        return "-"
+    return "; ".join(f"{c['seed']}: {c['score']:.4g}{'*' if c['chosen'] else ''}" for c in cands)
 
 
 def _fit_metrics(model: Any, data: Sequence[dict[str, np.ndarray]]) -> dict[str, Any]:
