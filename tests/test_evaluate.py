@@ -368,6 +368,7 @@ def test_the_uncontrolled_frame_is_a_row_of_every_table_and_never_a_passive_cand
     assert h["x5"] == pytest.approx(abs(X[-1]), rel=5e-3)
     assert h["a5"] == pytest.approx(abs(a - om**2 * X[-1]), rel=5e-3)
     text = (out / "README.md").read_text()
-    for title in ("## Random excitation", "## Accelerations", "## All controllers"):
+    for title in ("## Random excitation", "## Accelerations", "## All controllers", "## Every variant"):
         section = text.split(title, 1)[1].split("\n## ", 1)[0]
         assert "| uncontrolled |" in section, title
+        assert "force" in section.split("\n|---", 1)[0].split("\n| controller", 1)[1], title  # a peak-force column

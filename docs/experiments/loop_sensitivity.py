@@ -8,7 +8,11 @@
    share of labels that differ by more than 0.1% of their scale, each pair's validation score, and the score with
    the networks swapped between A and B (which network carries the difference).
 2. **The inverse network's seeds.** On plant A's data, with A's reference network, the inverse network trained
-   with each of ``--seeds``: its validation score and training loss.
+   with each of ``--seeds``: its validation score, its training-harmonic score, the round score (the larger,
+   which picks the round's inverse candidate) and its training loss.
+3. **Averaging instead of choosing.** The first and the last three of those inverse networks averaged into one
+   (a single wider network: their hidden layers side by side, the output weights divided by three; the same
+   data give them the same input scaling): its round score beside the best of its three members'.
 
 About 10 minutes on 2 cores for the UTFSM card. Nothing is written.
 """
@@ -35,7 +39,8 @@ def round0(plant, frame_spec: str, seed: int = 0):
     frame, _ = resolve_frame(frame_spec, plant)
     loop = ClosedLoop(frame, plant, dt=1e-3)
     lt = LoopTraining(loop, InverseValidation(frame, plant, dt=1e-3), rounds=0, seed=seed)
-    ref_d, inv_d, _ = lt._gather(lambda g: ExactInverseFNS(g=g))
+    ref_d, inv_d, stats = lt._gather(lambda g: ExactInverseFNS(g=g))
+    lt._expert_x5 = stats["harmonic_x5"]
     lt._stroke = max(float(np.abs(d["x"]).max()) for d in ref_d)
     lt._velocity = max(float(np.abs(d["v"]).max()) for d in ref_d)
     br, bi = lt._base()
@@ -72,19 +77,48 @@ def main() -> None:
         lt, _, _, _, ref, inv = runs[tag]
         score = lt.validation.evaluate_pair(*lt.policies(ref, inv))["score"]
         print(f"plant {tag}: round-0 validation score {score:.4f} ({time.perf_counter() - t0:.0f} s)", flush=True)
-    (lt, ra, ia, (br, bi), ref_a, inv_a), (_, rb, ib, _, ref_b, inv_b) = runs["A"], runs["B"]
+    (lt, ra, ia, (_, bi), ref_a, inv_a), (_, rb, ib, _, ref_b, inv_b) = runs["A"], runs["B"]
     print(f"{name} x (1 + 1e-11): reference labels changed (> 0.1%): {100 * changed_share(ra, rb):.1f}%, inverse "
           f"labels {100 * changed_share(ia, ib):.1f}%")
     for label, ref, inv in (("A reference + B inverse", ref_a, inv_b), ("B reference + A inverse", ref_b, inv_a)):
         print(f"{label} on plant A: validation {lt.validation.evaluate_pair(*lt.policies(ref, inv))['score']:.4f}")
+    pols, scores = [], []
     for s in (int(x) for x in a.seeds.split(",")):
-        lts = dataclasses.replace(lt, seed=s)
-        lts._stroke, lts._velocity = lt._stroke, lt._velocity
-        _, inv = lts._train(br + ra, bi + ia)
-        v = lt.validation.evaluate_pair(*lt.policies(ref_a, inv))
+        inv = lt._train_inverse(bi + ia, s)
+        pr, pi = lt.policies(ref_a, inv)
+        v = lt.validation.evaluate_pair(pr, pi)
+        score, band, _ = lt._score(v, lt._harmonic_x5(lt.nn_mrc(ref_a, inv)))
         r = inv.result_.summary()
-        print(f"inverse seed {s}: validation {v['score']:.4f} (worst {v['max_ratio']:.4f}); training loss "
-              f"{r['final_loss']:.4g}, stopped by {r['stop_reason']} after {r['epochs']} epochs", flush=True)
+        pols.append(pi)
+        scores.append(score)
+        print(f"inverse seed {s}: validation {v['score']:.4f} (worst {v['max_ratio']:.4f}), training harmonics "
+              f"{band:.4f}, round score {score:.4f}; training loss {r['final_loss']:.4g}, stopped by "
+              f"{r['stop_reason']} after {r['epochs']} epochs", flush=True)
+    if len(pols) >= 6:
+        pr = lt.policies(ref_a, inv)[0]
+        for grp in ((0, 1, 2), (len(pols) - 3, len(pols) - 2, len(pols) - 1)):
+            pi = averaged([pols[j] for j in grp])
+            v = lt.validation.evaluate_pair(pr, pi)
+            from sysid.control.controllers import NNMRC
+
+            x5 = lt._harmonic_x5(lambda g, pi=pi: NNMRC(g=g, reference_policy=pr, inverse_policy=pi))
+            score, _, _ = lt._score(v, x5)
+            print(f"inverse seeds {', '.join(a.seeds.split(',')[j] for j in grp)} averaged: round score "
+                  f"{score:.4f} (best member {min(scores[j] for j in grp):.4f})", flush=True)
+
+
+def averaged(pols: list) -> object:
+    """One network that outputs the mean of one-hidden-layer networks with the same inputs and scaling."""
+    p0 = pols[0]
+    for p in pols[1:]:
+        if not (np.allclose(p.x_shift, p0.x_shift) and np.allclose(p.x_scale, p0.x_scale)
+                and p.y_shift == p0.y_shift and p.y_scale == p0.y_scale and len(p.layers) == 2):
+            raise ValueError("averaging needs one hidden layer and the same input and output scaling")
+    w1 = np.vstack([np.asarray(p.layers[0][0]) for p in pols])
+    b1 = np.concatenate([np.asarray(p.layers[0][1]) for p in pols])
+    w2 = np.hstack([np.asarray(p.layers[1][0]) for p in pols]) / len(pols)
+    b2 = np.mean([np.asarray(p.layers[1][1]) for p in pols], axis=0)
+    return dataclasses.replace(p0, layers=[(w1, b1), (w2, b2)])
 
 
 if __name__ == "__main__":

@@ -49,7 +49,7 @@ def all_table(res: dict) -> str:
             h["x5_spread"],
         ])
     head = ["controller", "variant", "x1 [mm]", "x5 [mm]", "a1 [m/s2]", "a5 [m/s2]", "sweep x5 peak [mm]",
-            "at f/f1", "random x5 RMS [mm]", "(std)", "random a5 RMS [m/s2]", "F max [N]", "i mean [A]",
+            "at f/f1", "random x5 RMS [mm]", "(std)", "random a5 RMS [m/s2]", "harmonic peak force [N]", "i mean [A]",
             "i at max [%]", "tracking err [%]", "x5 spread"]
     return md_table(head, rows, digits=3)
 
@@ -75,13 +75,14 @@ def acceleration_table(res: dict) -> str:
     va1, va5 = min(v["a1"] for v in pv.values()), min(v["a5"] for v in pv.values())
     ra1, ra5 = R["passive_viscous"]["a1_rms"], R["passive_viscous"]["a5_rms"]
     rows = [[c, H[c]["a1"], H[c]["a1"] / va1, H[c]["a5"], H[c]["a5"] / va5, R[c]["a1_rms"], R[c]["a1_rms"] / ra1,
-             R[c]["a5_rms"], R[c]["a5_rms"] / ra5] for c in H]
+             R[c]["a5_rms"], R[c]["a5_rms"] / ra5, H[c]["damper"]["force_max"], R[c]["damper"]["force_max"]]
+            for c in H]
     paper = res["paper"]
     rows.append(["paper's NN-MRC (its frame)", paper["nn_mrc"]["a1"],
                  paper["nn_mrc"]["a1"] / paper["passive_viscous"]["a1"], paper["nn_mrc"]["a5"],
-                 paper["nn_mrc"]["a5"] / paper["passive_viscous"]["a5"], None, None, None, None])
+                 paper["nn_mrc"]["a5"] / paper["passive_viscous"]["a5"], None, None, None, None, None, None])
     head = ["controller", "harmonic a1 [m/s2]", "/ viscous", "harmonic a5 [m/s2]", "/ viscous", "random a1 RMS",
-            "/ viscous", "random a5 RMS", "/ viscous"]
+            "/ viscous", "random a5 RMS", "/ viscous", "harmonic peak force [N]", "random peak force [N]"]
     return md_table(head, rows, digits=3)
 
 
@@ -102,16 +103,16 @@ def variants_table(res: dict) -> str:
             for vk, v in e["variants"].items():
                 sp = res["sweep"][c]["variants"][vk]
                 rows.append([c, vk, "yes" if vk == e["variant"] else "", _mm(v["x5"]), _mm(sp["x5_peak"]),
-                             sp["x5_peak_ratio"], sp["max_spread"], v.get("description", "")])
+                             sp["x5_peak_ratio"], sp["max_spread"], v.get("force_max"), v.get("description", "")])
     for c, e in res["diagnostics"].items():
         if "harmonic" not in e:
             continue
         for vk, v in e["harmonic"]["variants"].items():
             sp = e["sweep"]["variants"][vk]
             rows.append([c, vk, "diag", _mm(v["x5"]), _mm(sp["x5_peak"]), sp["x5_peak_ratio"], sp["max_spread"],
-                         v.get("description", "")])
+                         v.get("force_max"), v.get("description", "")])
     head = ["controller", "variant", "headline", "harmonic x5 [mm]", "sweep x5 peak [mm]", "at f/f1",
-            "max x5 spread", "description"]
+            "max x5 spread", "harmonic peak force [N]", "description"]
     return md_table(head, rows, digits=3)
 
 
@@ -157,15 +158,16 @@ def pairs_table(res: dict) -> str:
     """NN-MRC with every network pair, and the spread."""
     P = res["pairs"]
     rows = [[r["pair"], r["variant"], _mm(r["x5"]), r["a1"], r["a5"], _mm(r["sweep_x5_peak"]),
-             _mm(r["random_x5_rms"]), r["inverse"][:60], r["reference"][:60]] for r in P["rows"]]
+             _mm(r["random_x5_rms"]), r.get("force_max"), r["inverse"][:60], r["reference"][:60]] for r in P["rows"]]
     sp = P["spread"]
     rows.append(["mean +- std", "", f"{fmt(1e3 * sp['x5']['mean'], 3)} +- {fmt(1e3 * sp['x5']['std'], 2)}",
                  f"{fmt(sp['a1']['mean'], 3)} +- {fmt(sp['a1']['std'], 2)}",
                  f"{fmt(sp['a5']['mean'], 3)} +- {fmt(sp['a5']['std'], 2)}",
                  f"{fmt(1e3 * sp['sweep_x5_peak']['mean'], 3)} +- {fmt(1e3 * sp['sweep_x5_peak']['std'], 2)}",
-                 f"{fmt(1e3 * sp['random_x5_rms']['mean'], 3)} +- {fmt(1e3 * sp['random_x5_rms']['std'], 2)}", "", ""])
+                 f"{fmt(1e3 * sp['random_x5_rms']['mean'], 3)} +- {fmt(1e3 * sp['random_x5_rms']['std'], 2)}", "", "",
+                 ""])
     head = ["pair", "g", "harmonic x5 [mm]", "a1 [m/s2]", "a5 [m/s2]", "sweep x5 peak [mm]", "random x5 RMS [mm]",
-            "inverse", "reference"]
+            "harmonic peak force [N]", "inverse", "reference"]
     return md_table(head, rows, digits=3)
 
 

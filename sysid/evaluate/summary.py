@@ -231,6 +231,7 @@ def pairs_summary(pairs: Sequence[tuple[MLPPolicy, MLPPolicy]], keys: Sequence[s
         m = runs.harm[(fk, vk)].metrics()
         rows.append({"pair": k + 1, "inverse": inv.describe(), "reference": ref.describe(), "variant": vk,
                      "x1": m["x1"], "x5": m["x5"], "a1": m["a1"], "a5": m["a5"], "x5_spread": m["x5_spread"],
+                     "force_max": m["damper"]["force_max"],
                      "sweep_x5_peak": runs.speak(fk, vk), "random_x5_rms": rent[(fk, vk)]["x5_rms"],
                      "random_x5_rms_std": rent[(fk, vk)]["x5_rms_std"], "random_a5_rms": rent[(fk, vk)]["a5_rms"]})
     spread = {}
