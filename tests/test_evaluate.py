@@ -372,3 +372,20 @@ def test_the_uncontrolled_frame_is_a_row_of_every_table_and_never_a_passive_cand
         section = text.split(title, 1)[1].split("\n## ", 1)[0]
         assert "| uncontrolled |" in section, title
         assert "force" in section.split("\n|---", 1)[0].split("\n| controller", 1)[1], title  # a peak-force column
+
+
+def test_only_the_bare_frame_gets_the_long_transient(nets):
+    """The bare frame's transient follows its own damping; every damper keeps the protocol's (the constant
+    current has no law either, yet it is a damper: 80 cycles, not 300)."""
+    from sysid.control import Plant
+    from sysid.control.calibration import calibrate
+    from sysid.evaluate.families import bare_frame_transient, build_families
+    from sysid.evaluate.protocol import passive_on_grid
+
+    cfg = EvalConfig(**TINY)
+    fr, plant = reference_frame(), Plant.table1()
+    fam, diag, _ = build_families(calibrate(fr), fr, plant, [nets], cfg, passive_on_grid(plant, cfg))
+    assert fam["uncontrolled"].n_transient == bare_frame_transient(fr) > 300
+    assert fam["passive_on"].n_transient == fam["passive_off"].n_transient == cfg.n_transient_mr_const
+    assert all(f.n_transient == cfg.n_transient for k, f in {**fam, **diag}.items()
+               if k not in ("uncontrolled", "passive_on", "passive_off"))

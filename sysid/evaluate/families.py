@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 
 from sysid._errors import SysidError
 from sysid.control.calibration import Calibration
-from sysid.control.controllers import Controller
-from sysid.control.kernel_layout import LAW_NONE, REAL_MR_CONST
+from sysid.control.controllers import Controller, NoDamper
+from sysid.control.kernel_layout import REAL_MR_CONST
 from sysid.control.plant import Plant
 from sysid.control.policy import MLPPolicy
 from sysid.control.registry import ControllerEntry, Headline, VariantContext, entries
@@ -70,7 +70,7 @@ def _family(key: str, e: ControllerEntry, ctx: VariantContext, cfg: EvalConfig, 
         return None
     # the constant-current MR cases are lightly damped near their locked resonance: a longer transient
     nt = cfg.n_transient_mr_const if e.cls.realisation == REAL_MR_CONST else cfg.n_transient
-    if e.cls.law == LAW_NONE:
+    if e.cls is NoDamper:  # the bare frame only (a constant current has no law either, but a damper)
         nt = max(nt, bare_frame_transient(ctx.frame))
     return Family(key, e, variants, nt, record, info=e.info(ctx) if e.info is not None else {})
 
