@@ -14,7 +14,7 @@
    (a single wider network: their hidden layers side by side, the output weights divided by three; the same
    data give them the same input scaling): its round score beside the best of its three members'.
 
-About 10 minutes on 2 cores for the UTFSM card. Nothing is written.
+About 7 minutes on 2 cores for the UTFSM card. Nothing is written.
 """
 
 from __future__ import annotations
