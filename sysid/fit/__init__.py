@@ -21,6 +21,7 @@ SUBCOMMANDS = {
     "reference": "sysid.fit._networks",
     "tune": "sysid.fit._tune",
     "nn-mrc": "sysid.fit._loop",
+    "tune-loop": "sysid.fit._tune_loop",
     "pipeline": "sysid.fit._pipeline",
 }
 
