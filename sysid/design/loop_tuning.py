@@ -42,7 +42,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -63,7 +63,7 @@ from sysid.design.loop_training import TRAINING_RATIOS, TRAINING_SEEDS
 from sysid.design.validation import InverseValidation
 
 __all__ = ["LoopTuning", "LoopTuningResult", "TUNING_ACCELS", "TUNING_RATIOS", "VALIDATION_HARMONIC_RATIOS",
-           "tuning_cases"]
+           "ValidationScore", "tuning_cases"]
 
 #: frequency ratios omega / omega1 of the tuning harmonics (a subset of loop training's, inside the band)
 TUNING_RATIOS = (0.862, 0.937, 1.037, 1.163)
@@ -98,6 +98,46 @@ def tuning_cases(omega1: float, *, dt: float, ratios: Sequence[float] = TUNING_R
         cases.append(TangentCase(e, e.duration, (0.0, e.duration),
                                  f"earthquake-like PGA {pga:g} m/s^2 seed {TRAINING_SEEDS[-1]}"))
     return cases
+
+
+class ValidationScore:
+    """The validation loop score of an NN-MRC pair: the larger of the mean ``x5(NN-MRC) / x5(exact inverse
+    F+NS)`` over the validation records (:meth:`InverseValidation.evaluate_pair`) and over the validation
+    harmonics (:data:`VALIDATION_HARMONIC_RATIOS` at :data:`VALIDATION_HARMONIC_ACCEL` x the paper's base
+    acceleration); ``inf`` when a response is not finite.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    validation : InverseValidation
+    g : float
+        F+NS gain of the exact-inverse baseline [N/m].
+    i_max : float, optional
+        Its current limit (default the top of the command range).
+    threads : int, optional
+    """
+
+    def __init__(self, loop: ClosedLoop, validation: InverseValidation, *, g: float, i_max: float | None = None,
+                 threads: int | None = None) -> None:
+        self.loop, self.validation, self.threads = loop, validation, threads
+        a0 = PAPER_OMEGA**2 * PAPER_BASE_DISPLACEMENT
+        self.harmonics = sweep(loop.omega1, list(VALIDATION_HARMONIC_RATIOS), accel=VALIDATION_HARMONIC_ACCEL * a0)
+        self.baseline = self._harmonic_x5(ExactInverseFNS(g=g, i_max=i_max))
+
+    def _harmonic_x5(self, controller: Any) -> np.ndarray:
+        scs = [harmonic_scenario(controller, h, n_transient=self.validation.n_transient,
+                                 n_measure=self.validation.n_measure) for h in self.harmonics]
+        return np.array([r.metrics()["x5"] for r in self.loop.run(scs, threads=self.threads)])
+
+    def __call__(self, controller: NNMRC) -> dict[str, Any]:
+        """``score``, ``records`` and ``harmonics`` (the two means) and ``worst_case`` (the largest ratio)."""
+        v = self.validation.evaluate_pair(controller.reference_policy, controller.inverse_policy,
+                                          i_max=controller.i_max)
+        h = self._harmonic_x5(controller) / self.baseline
+        ok = bool(np.all(np.isfinite(h)))
+        hs = float(h.mean()) if ok else math.inf
+        return {"score": max(float(v["score"]), hs), "records": float(v["score"]), "harmonics": hs,
+                "worst_case": max(float(v["max_ratio"]), float(h.max()) if ok else math.inf)}
 
 
 @dataclass
@@ -179,7 +219,6 @@ class LoopTuning:
     max_tries: int = 5
     threads: int | None = None
     say: Callable[[str], None] | None = None
-    _val_harm: list[Harmonic] = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.max_iter < 0 or self.patience < 1 or self.max_tries < 1:
@@ -196,11 +235,9 @@ class LoopTuning:
         # default horizon: half a period of the frame's first mode
         self._horizon = math.pi / self.loop.omega1 if self.horizon == -1.0 else self.horizon
         self.tangent = LoopTangent(self.loop, self.controller, every=self.every, threads=self.threads)
-        a0 = PAPER_OMEGA**2 * PAPER_BASE_DISPLACEMENT
-        self._val_harm = sweep(self.loop.omega1, list(VALIDATION_HARMONIC_RATIOS), accel=VALIDATION_HARMONIC_ACCEL * a0)
-        expert = ExactInverseFNS(g=self.tangent.g, i_max=self.controller.i_max)
-        self._scale = self._rms(expert)
-        self._val_base = self._val_harmonic_x5(expert)
+        self._validator = ValidationScore(self.loop, self.validation, g=self.tangent.g, i_max=self.controller.i_max,
+                                          threads=self.threads)
+        self._scale = self._rms(ExactInverseFNS(g=self.tangent.g, i_max=self.controller.i_max))
         lo, hi = self.loop.plant.command_range
         self._range = float(hi - lo) if hi > lo else 1.0
 
@@ -213,20 +250,9 @@ class LoopTuning:
                for c in self.cases]
         return np.array([r.rms[n - 1] for r in self.loop.run(scs, threads=self.threads)])
 
-    def _val_harmonic_x5(self, controller: Any) -> np.ndarray:
-        scs = [harmonic_scenario(controller, h, n_transient=self.validation.n_transient,
-                                 n_measure=self.validation.n_measure) for h in self._val_harm]
-        return np.array([r.metrics()["x5"] for r in self.loop.run(scs, threads=self.threads)])
-
     def validation_score(self, controller: NNMRC) -> dict[str, Any]:
-        """The validation loop score of a pair: the larger of the random records' and the validation harmonics'
-        mean x5 ratio to the exact inverse F+NS (``inf`` when a response is not finite)."""
-        v = self.validation.evaluate_pair(controller.reference_policy, controller.inverse_policy,
-                                          i_max=controller.i_max)
-        h = self._val_harmonic_x5(controller) / self._val_base
-        hs = float(h.mean()) if np.all(np.isfinite(h)) else math.inf
-        return {"score": max(float(v["score"]), hs), "records": float(v["score"]), "harmonics": hs,
-                "worst_case": max(float(v["max_ratio"]), float(h.max()) if np.all(np.isfinite(h)) else math.inf)}
+        """The validation loop score of a pair (:class:`ValidationScore`)."""
+        return self._validator(controller)
 
     def residuals(self, theta: np.ndarray, jacobian: bool) -> tuple[np.ndarray, np.ndarray | None, dict[str, Any]]:
         """The residual vector (module docstring), its Jacobian with respect to theta (or None) and the
