@@ -35,13 +35,22 @@ def test_quick_pipeline_writes_every_card_and_index(quick_reports):
     for k in ("passive_viscous", "passive_off", "passive_on", "mr_viscous", "nn_mrc", "ideal_fns",
               "exact_inverse_fns", "clipped_optimal"):
         assert k in res["harmonic"] and k in res["sweep"]
+    # the tuned networks: a stage per chain, evaluated beside NN-MRC with their own acceptance
+    for chain in ("tune-loop-rotary_mr", "tune-loop-utfsm_mts"):
+        tuned = json.loads((out / chain / "card.json").read_text())
+        assert tuned["model_type"] == "nn_mrc_tuned" and tuned["pairs"][0]["pair"] == "model"
+        assert tuned["pairs"][0]["validation_after"] <= tuned["pairs"][0]["validation_before"]
+        assert (out / chain / "inverse" / "model" / "policy.json").exists()
+    assert "nn_mrc_tuned" in res["harmonic"] and "nn_mrc_tuned" in res["sweep"] and res["acceptance_tuned"]
     # the real damper's chain: its Spencer card is the plant, on the reference frame sized for it
     utfsm = json.loads((out / "closed-loop-utfsm_mts" / "results.json").read_text())
+    assert "nn_mrc_tuned" in utfsm["harmonic"]
     assert utfsm["protocol"]["plant"]["model_class"] == "SpencerBoucWen"
     assert utfsm["protocol"]["frame"]["kind"] == "scaled"
     index = (out / "index.md").read_text()
     assert "Acceptance" in index and "nn-mrc-rotary_mr/model_card.md" in index
     assert "closed-loop-utfsm_mts" in index and "loop-trained NN-MRC pairs" in index
+    assert "tuned on the closed-loop response" in index
 
 
 def _criteria(quick_reports):

@@ -572,8 +572,8 @@ def _tangent_batch(n_steps, dt, n_sub, rk_h, n, g, imin, imax, S0, A, Bf, Bg, w,
                    H, wmax, EXC, table, REC0, every, horizon, OUT, J, want):
     for b in nb.prange(n_steps.shape[0]):
         _tangent_case(n_steps[b], dt, n_sub, rk_h, n, g, imin, imax, S0[b], A, Bf, Bg, w, dkind, dpar, rp, ci, cv,
-                      ref, inv, H, wmax, int(EXC[b, X_KIND]), EXC[b], table, REC0[b], every, horizon, OUT[b], J[b],
-                      want)
+                      ref, inv, H, wmax, int(EXC[b, X_KIND]), EXC[b], table, REC0[b], every, horizon[b], OUT[b],
+                      J[b], want)
 
 
 # ====================================================================== Python layer
@@ -708,12 +708,13 @@ class LoopTangent:
         return theta
 
     def run(self, theta: np.ndarray, cases: Sequence[TangentCase], *, jacobian: bool = True,
-            horizon: float | None = None) -> list[TangentRun]:
+            horizon: float | Sequence[float | None] | None = None) -> list[TangentRun]:
         """Simulate every case with the weights ``theta``; with ``jacobian`` carry the sensitivities.
 
-        ``horizon`` [s]: restart the sensitivities from zero every ``horizon`` seconds (truncated forward
-        sensitivities: the derivative of each stretch's response with its starting state held, as truncated
-        back-propagation through time does); None: the exact derivative of the whole run.
+        ``horizon`` [s], one for all cases or one per case: restart the sensitivities from zero every
+        ``horizon`` seconds (truncated forward sensitivities: the derivative of each stretch's response with its
+        starting state held, as truncated back-propagation through time does); None: the exact derivative of
+        the whole run.
 
         Returns
         -------
@@ -765,9 +766,14 @@ class LoopTangent:
         OUT = np.zeros((B, N_OUT, R))
         J = np.zeros((B, N_OUT, R if jacobian else 1, P))
         S0 = np.zeros((B, 2 * n))
-        if horizon is not None and not horizon > 0:
-            raise DataError(f"horizon = {horizon} s: give a positive sensitivity horizon, or None for none")
-        nh = 0 if horizon is None else max(1, int(round(horizon / dt)))
+        hz = list(horizon) if isinstance(horizon, (list, tuple, np.ndarray)) else [horizon] * B
+        if len(hz) != B:
+            raise DataError(f"{len(hz)} sensitivity horizons for {B} cases; give one, or one per case")
+        nh = np.zeros(B, dtype=np.int64)
+        for i, h in enumerate(hz):
+            if h is not None and not h > 0:
+                raise DataError(f"horizon = {h} s: give a positive sensitivity horizon, or None for none")
+            nh[i] = 0 if h is None else max(1, int(round(h / dt)))
         old = nb.get_num_threads()
         old_chunk = nb.get_parallel_chunksize()
         try:

@@ -9,7 +9,9 @@ robustness study iterate over :data:`REGISTRY`; none of them lists controllers.
 Adding a controller: its class in :mod:`sysid.control.controllers`, its entry here, a branch in
 :func:`sysid.control.kernel.control_step` when its law or realisation is new, and a test. An entry with
 ``evaluated=False`` is opt-in (``evaluate(..., include=(key,))``, ``python -m sysid.evaluate --include KEY``),
-so the default protocol and its reports stay as they are.
+so the default protocol and its reports stay as they are. An entry with ``tuned=True`` is realised with the
+loop-tuned networks (``evaluate(..., tuned_pairs=...)``, ``python -m sysid.evaluate --tuned-inverse DIR
+--tuned-reference DIR``): it is run only when they are given, beside the entries of the networks evaluated.
 """
 
 from __future__ import annotations
@@ -61,6 +63,9 @@ class VariantContext:
         LQR state weighting (``"top"`` or ``"energy"``).
     dt : float
         The controller interval [s] (a discrete-time estimator is designed for it).
+    tuned_inverse, tuned_reference : MLPPolicy, optional
+        The inverse and the reference network of the loop-tuned pair (fine-tuned on the closed-loop response,
+        the same architecture); None when the run has none (the ``tuned`` entries are then left out).
     """
 
     calibration: Calibration
@@ -73,6 +78,8 @@ class VariantContext:
     clip_r: tuple[float, ...]
     clip_weight: str
     dt: float = 1e-3
+    tuned_inverse: MLPPolicy | None = None
+    tuned_reference: MLPPolicy | None = None
 
 
 @dataclass(frozen=True)
@@ -127,11 +134,15 @@ class ControllerEntry:
     selection_rank : int
         Its place in ``results["protocol"]["selection"]``.
     per_pair : bool
-        Evaluated once per network pair (as ``{key}_pair{k}`` beyond the first).
+        Evaluated once per network pair (as ``{key}_pair{k}`` beyond the first; a ``tuned`` entry once per
+        loop-tuned pair).
     info : callable, optional
         ``VariantContext -> dict`` of extra fields of its diagnostics entry.
     evaluated : bool
         In the default protocol; False: opt-in.
+    tuned : bool
+        Realised with the loop-tuned networks (the context's ``tuned_inverse``, ``tuned_reference``): run only
+        when they are given, and left out of :func:`entries` unless asked for (``tuned=True``).
     """
 
     key: str
@@ -147,6 +158,7 @@ class ControllerEntry:
     per_pair: bool = False
     info: Callable[[VariantContext], dict] | None = None
     evaluated: bool = True
+    tuned: bool = False
 
     @property
     def kernel_code(self) -> tuple[int, int]:
@@ -272,6 +284,16 @@ def _nn_other_history(ctx: VariantContext) -> dict[str, C.Controller]:
             for k, g in (("formula", cal.g_opt_formula), ("exact", cal.g_opt_exact))}
 
 
+def _nn_tuned(ctx: VariantContext) -> dict[str, C.Controller]:
+    """NN-MRC with the loop-tuned pair, at NN-MRC's gains (none without a tuned pair)."""
+    if ctx.tuned_inverse is None or ctx.tuned_reference is None:
+        return {}
+    cal = ctx.calibration
+    return {f"g_{k}": C.NNMRC(g=g, reference_policy=ctx.tuned_reference, inverse_policy=ctx.tuned_inverse,
+                              name="nn_mrc_tuned")
+            for k, g in (("formula", cal.g_opt_formula), ("exact", cal.g_opt_exact))}
+
+
 _GAINS = ("g_formula", "g_exact")
 
 #: every controller of the evaluation, in report order
@@ -282,12 +304,12 @@ REGISTRY: tuple[ControllerEntry, ...] = (
                                                "candidate of the best passive damper")),
     ControllerEntry("passive_viscous", "Passive viscous (ideal)", C.PassiveViscous, _viscous(C.PassiveViscous),
                     Headline("harmonic", selection="lower harmonic x5 of c_formula / c_exact"),
-                    record=True, random_variants=True, robustness=4, selection_rank=0),
+                    record=True, random_variants=True, robustness=5, selection_rank=0),
     ControllerEntry("passive_off", "Passive-off (MR, off command)", C.ConstantCurrent, _passive_off,
                     Headline("only")),
     ControllerEntry("passive_on", "Passive-on (MR, tuned current)", C.ConstantCurrent, _passive_on,
                     Headline("sweep", selection="lowest sweep-peak x5 over the current grid"),
-                    random_variants=True, robustness=3, selection_rank=1),
+                    random_variants=True, robustness=4, selection_rank=1),
     ControllerEntry("mr_viscous", "Viscous with MR (inverse NN)", C.ViscousNNInverse,
                     _viscous(C.ViscousNNInverse, inverse_policy="inverse"),
                     Headline("follow", follow="passive_viscous", selection="the c of passive_viscous"),
@@ -297,6 +319,9 @@ REGISTRY: tuple[ControllerEntry, ...] = (
                     Headline("validation", selection="lower geometric mean of x5 over the validation excitations, "
                                                      "g_formula / g_exact"),
                     record=True, robustness=0, selection_rank=5, per_pair=True),
+    ControllerEntry("nn_mrc_tuned", "NN-MRC, loop-tuned networks", C.NNMRC, _nn_tuned,
+                    Headline("follow", follow="nn_mrc", selection="the g of nn_mrc (of the same network pair)"),
+                    record=True, robustness=1, selection_rank=5, per_pair=True, tuned=True),
     ControllerEntry("ideal_fns", "Ideal F+NS force", C.IdealFNS, _fns(C.IdealFNS),
                     Headline("harmonic", among=_GAINS, selection="lower harmonic x5 of g_formula / g_exact"),
                     record=True, selection_rank=3),
@@ -304,32 +329,32 @@ REGISTRY: tuple[ControllerEntry, ...] = (
                     _fns(C.ExactInverseFNS, peak=True),
                     Headline("harmonic", among=_GAINS,
                              selection="lower harmonic x5 of g_formula / g_exact (energy amplitude estimate)"),
-                    record=True, robustness=1, selection_rank=4),
+                    record=True, robustness=2, selection_rank=4),
     ControllerEntry("clipped_optimal", "Clipped-optimal (LQR)", C.ClippedOptimal, _clipped,
                     Headline("sweep", selection="lowest sweep-peak x5 over the LQR weights ({clip_weight} weighting)"),
-                    robustness=2, selection_rank=6),
+                    robustness=3, selection_rank=6),
     ControllerEntry("clipped_optimal_kf", "Clipped-optimal (LQR + Kalman filter)", C.ClippedOptimalKF, _clipped_kf,
                     Headline("sweep", selection="lowest sweep-peak x5 over the LQR weights ({clip_weight} weighting), "
                                                 "state from accelerometers, damper displacement and force"),
-                    robustness=6, selection_rank=12),
+                    robustness=7, selection_rank=12),
     ControllerEntry("lyapunov", "Lyapunov (MR on/off)", C.LyapunovControl, _lyapunov,
-                    Headline("only", selection="one design: Q the frame's energy"), robustness=8,
+                    Headline("only", selection="one design: Q the frame's energy"), robustness=9,
                     selection_rank=8),
     ControllerEntry("decentralised_bang_bang", "Decentralised bang-bang (MR on/off)", C.DecentralisedBangBang,
                     _switch_on_velocity(C.DecentralisedBangBang),
                     Headline("only", selection="one rule (no tuning): H(f x 'absolute damper velocity')"),
-                    robustness=9, selection_rank=9),
+                    robustness=10, selection_rank=9),
     ControllerEntry("max_energy_dissipation", "Maximum energy dissipation (MR on/off)",
                     C.MaximumEnergyDissipation, _switch_on_velocity(C.MaximumEnergyDissipation),
-                    Headline("only", selection="one rule (no tuning): H(f xdot_d)"), robustness=10,
+                    Headline("only", selection="one rule (no tuning): H(f xdot_d)"), robustness=11,
                     selection_rank=10),
     ControllerEntry("modulated_friction", "Modulated homogeneous friction (MR on/off)",
                     C.ModulatedHomogeneousFriction, _modulated_friction,
                     Headline("sweep", selection="lowest sweep-peak x5 over g = g_F+NS and g_F+NS / 2 (formula, exact)"),
-                    robustness=7, selection_rank=11),
+                    robustness=8, selection_rank=11),
     ControllerEntry("heaviside_fns", "Heaviside F+NS (MR on/off, no inverse)", C.HeavisideFNS, _fns(C.HeavisideFNS),
                     Headline("harmonic", among=_GAINS, selection="lower harmonic x5 of g_formula / g_exact"),
-                    robustness=5, selection_rank=7),
+                    robustness=6, selection_rank=7),
     ControllerEntry("exact_inverse_viscous", "MR + exact inverse, viscous (diagnostic)", C.ExactInverseViscous,
                     _exact_viscous, Headline("only"), family="diagnostic"),
     ControllerEntry("fns_nn_inverse", "MR + inverse NN, ideal F+NS law (diagnostic)", C.FNSNNInverse,
@@ -345,8 +370,11 @@ REGISTRY: tuple[ControllerEntry, ...] = (
 )
 
 
-def entries(*, family: str | None = None, include: tuple[str, ...] | list[str] = ()) -> tuple[ControllerEntry, ...]:
-    """The evaluated entries (``evaluated``, or named in ``include``), of one ``family`` or all, in report order.
+def entries(*, family: str | None = None, include: tuple[str, ...] | list[str] = (),
+            tuned: bool = False) -> tuple[ControllerEntry, ...]:
+    """The evaluated entries (``evaluated``, or named in ``include``), of one ``family`` or all, in report order;
+    those realised with the loop-tuned networks (``ControllerEntry.tuned``) only with ``tuned`` (or named in
+    ``include``).
 
     Raises
     ------
@@ -357,7 +385,8 @@ def entries(*, family: str | None = None, include: tuple[str, ...] | list[str] =
     if unknown:
         raise DataError(f"no controller {', '.join(unknown)} in the registry; known: "
                         f"{', '.join(e.key for e in REGISTRY)}")
-    return tuple(e for e in REGISTRY if (e.evaluated or e.key in include) and family in (None, e.family))
+    return tuple(e for e in REGISTRY if ((e.evaluated and (tuned or not e.tuned)) or e.key in include)
+                 and family in (None, e.family))
 
 
 def entry(key: str) -> ControllerEntry:

@@ -7,17 +7,24 @@ MR damper's current filter, force range and hysteresis leave a gap no imitation 
 controller is for, the response of the structure:
 
 * **Residuals.** On the *tuning excitations* (:func:`tuning_cases`: harmonics at frequency ratios and amplitudes
-  of their own inside the band the frame responds in, one Kanai-Tajimi random record and one earthquake-like
-  record, with their own seeds; never a validation or an acceptance case), the top-floor displacement at every
-  ``every``-th controller sample of the case's window, divided by the exact inverse F+NS's RMS on that case and
-  by the square root of the window's sample count, so each case weighs its mean square relative to the
-  model-based controller (``sum r^2`` = the sum over the cases of the squared RMS ratio). Beside them, a
-  chatter term: the command's increments between recorded samples over the command range, times
+  of their own inside the band the frame responds in, never a validation or an acceptance case), the
+  top-floor displacement at every ``every``-th controller sample of the case's window, divided by the exact
+  inverse F+NS's RMS on that case and by the square root of the window's sample count, so each case weighs its
+  mean square relative to the model-based controller (``sum r^2`` = the sum over the cases of the squared RMS
+  ratio). Beside them, a chatter term: the command's increments between recorded samples over the command range, times
   ``sqrt(chatter / N)`` (``chatter`` = 0.05 by default), so a command that swings over its whole range at every
   recorded sample costs as much as 5% of a case's response.
 * **Jacobian.** Forward sensitivities through the loop (frame, damper model with its hysteretic state and
   current filter, both networks, the command clip and the passivity switch) in the compiled kernel
-  (:mod:`sysid.control.loop_tangent`).
+  (:mod:`sysid.control.loop_tangent`), restarted every ``harmonic_horizon`` periods of the first mode (2 by
+  default; ``record_horizon`` for sampled records). The exact derivative of a whole run grows without bound
+  along the loop (on the bundled Table 1 chain its largest entry reached 1e10 on 20 s random and
+  earthquake-like records; on the UTFSM chain 1e18 within 0.1 s, where an inverse network fed the measured
+  force closes a fast inner loop), so a linear model of the loss holds for no useful step. Measured on the
+  Table 1 chain's first pair (8 harmonics, 10 iterations): restarting every 2 periods lowered the validation
+  score from 1.076 to 1.020; every half period, 1.062; every 4 periods, the loss fell further but the
+  validation score rose (1.05 to 1.24); with the random and earthquake-like records added (restarted every
+  half period), 1.070. Random motion is left to the validation records.
 * **Steps.** Levenberg-Marquardt with Marquardt's diagonal scaling: ``(J^T J + mu diag(J^T J)) d = -J^T r``;
   a step is taken when it lowers ``sum r^2``, else ``mu`` grows tenfold (at most ``max_tries`` times per
   iteration); an accepted step divides it by ten.
@@ -26,7 +33,7 @@ controller is for, the response of the structure:
   validation records (:class:`~sysid.design.validation.InverseValidation`) and over the *validation harmonics*
   (the training harmonics of loop training not used here, at 1.3x the paper's base acceleration). The weights
   of the lowest validation score are kept (the loop-trained ones when no step improves it); tuning stops after
-  ``patience`` accepted steps without improvement, after ``max_iter`` iterations, when no step lowers the loss,
+  ``patience`` accepted steps without improvement (3), after ``max_iter`` iterations (10), when no step lowers the loss,
   or when the Jacobian is not finite (a loop whose sensitivities grow without bound: the record says so).
 
 The loop is non-smooth (the clip and the passivity switch) and, where an inverse network's own-output
@@ -76,12 +83,13 @@ VALIDATION_HARMONIC_ACCEL = 1.3
 
 def tuning_cases(omega1: float, *, dt: float, ratios: Sequence[float] = TUNING_RATIOS,
                  accels: Sequence[float] = TUNING_ACCELS, n_transient: int = 10, n_measure: int = 3,
-                 random_rms: float | None = 0.3, pga: float | None = 1.0, record_duration: float = 20.0,
+                 random_rms: float | None = None, pga: float | None = None, record_duration: float = 20.0,
                  ) -> list[TangentCase]:
     """The tuning excitations (module docstring): harmonics (``ratios`` x ``accels``, ``n_transient`` cycles
-    discarded, ``n_measure`` measured), a Kanai-Tajimi record of ``random_rms`` [m/s^2] (seed
+    discarded, ``n_measure`` measured) and, when asked, a Kanai-Tajimi record of ``random_rms`` [m/s^2] (seed
     ``TRAINING_SEEDS[0]``, window after 5 s) and an earthquake-like record of PGA ``pga`` [m/s^2] (seed
-    ``TRAINING_SEEDS[-1]``, whole record); ``None`` leaves a record out."""
+    ``TRAINING_SEEDS[-1]``, whole record); by default none (module docstring: their sensitivities grow too
+    fast to guide a step; the validation records judge random motion)."""
     a0 = PAPER_OMEGA**2 * PAPER_BASE_DISPLACEMENT
     cases = []
     for s in accels:
@@ -212,9 +220,10 @@ class LoopTuning:
     cases: Sequence[TangentCase] | None = None
     every: int = 10
     chatter: float = 0.05
-    horizon: float | None = -1.0
-    max_iter: int = 8
-    patience: int = 2
+    harmonic_horizon: float | None = 2.0
+    record_horizon: float | None = 0.5
+    max_iter: int = 10
+    patience: int = 3
     mu: float = 1.0
     max_tries: int = 5
     threads: int | None = None
@@ -232,8 +241,14 @@ class LoopTuning:
         self.cases = list(self.cases)
         if not self.cases:
             raise DataError("no tuning excitations")
-        # default horizon: half a period of the frame's first mode
-        self._horizon = math.pi / self.loop.omega1 if self.horizon == -1.0 else self.horizon
+        T1 = 2 * math.pi / self.loop.omega1
+        for nm in ("harmonic_horizon", "record_horizon"):
+            h = getattr(self, nm)
+            if h is not None and not (h > 0 and math.isfinite(h)):
+                raise DataError(f"{nm} = {h}: give a positive number of first-mode periods, or None (no restart)")
+        self._horizon = [None if h is None else h * T1 for h in
+                         (self.harmonic_horizon if isinstance(c.excitation, Harmonic) else self.record_horizon
+                          for c in self.cases)]
         self.tangent = LoopTangent(self.loop, self.controller, every=self.every, threads=self.threads)
         self._validator = ValidationScore(self.loop, self.validation, g=self.tangent.g, i_max=self.controller.i_max,
                                           threads=self.threads)
@@ -372,7 +387,8 @@ class LoopTuning:
 
     def config(self) -> dict[str, Any]:
         """The settings, as recorded in the card."""
-        return {"every": self.every, "chatter": self.chatter, "max_iter": self.max_iter, "patience": self.patience,
+        return {"every": self.every, "chatter": self.chatter, "harmonic_horizon": self.harmonic_horizon,
+                "record_horizon": self.record_horizon, "max_iter": self.max_iter, "patience": self.patience,
                 "mu": self.mu, "max_tries": self.max_tries, "n_params": self.tangent.n_params,
                 "validation_harmonic_ratios": list(VALIDATION_HARMONIC_RATIOS),
                 "validation_harmonic_accel": VALIDATION_HARMONIC_ACCEL}

@@ -20,6 +20,8 @@ variants, its headline rule and its place in the report and the robustness study
 ``nn_mrc``              reference network -> inverse network -> MR damper; ``g`` (formula or exact) chosen on the
                         validation excitations (:data:`~sysid.design.validation.VALIDATION_RATIOS` and
                         ``VALIDATION_SEEDS``, never the acceptance cases): the lower geometric mean of ``x5``
+``nn_mrc_tuned``        NN-MRC with the loop-tuned networks (only when they are given, below); the ``g`` of
+                        ``nn_mrc``
 ``ideal_fns``           ideal F+NS force, both calibrated ``g``; headline: lower harmonic ``x5``
 ``exact_inverse_fns``   MR damper + exact Bouc-Wen inverse tracking F+NS, both ``g``; headline: lower
                         harmonic ``x5``
@@ -48,17 +50,28 @@ give NN-MRC once per pair: the tables use the first pair, ``pairs`` holds every 
 criterion passes when every pair passes it. ``--robustness`` adds the study of
 :mod:`sysid.evaluate.robustness` (plant mismatch, drift, sensor noise, delay, driver).
 
+Loop-tuned networks (the NN-MRC pairs fine-tuned on the closed-loop response, the same architecture;
+``--tuned-inverse DIR [DIR ...] --tuned-reference DIR [DIR ...]``, paired in order; ``tuned_pairs`` here) add
+``nn_mrc_tuned``: the NN-MRC controller with the tuned pair, at the ``g`` NN-MRC chose (of the same pair), in
+every table, figure, stress case and robustness scenario NN-MRC is in, with ``nn_mrc_tuned_pair{k}`` and
+``pairs_tuned`` for further tuned pairs. The acceptance criteria are evaluated for it too and reported apart
+(``acceptance_tuned``); NN-MRC's ``acceptance`` is the same with and without them. Without tuned networks
+nothing of it is run or written.
+
 The package: :mod:`~sysid.evaluate.protocol` (settings, inputs and the cases run),
 :mod:`~sysid.evaluate.families` (the registry's entries in this run and their headline rules),
 :mod:`~sysid.evaluate.summary` (``results.json``), :mod:`~sysid.evaluate.acceptance`,
 :mod:`~sysid.evaluate.robustness` and the report. A registry entry off the default set (``evaluated=False``;
-every entry of the bundled registry is in it) is run with ``include=(key,)`` / ``--include KEY``.
+every entry of the bundled registry is in it, ``nn_mrc_tuned`` when tuned networks are given) is run with
+``include=(key,)`` / ``--include KEY``.
 
 Use :func:`evaluate` from Python or the CLI::
 
     python -m sysid.evaluate --inverse models/inverse --reference models/reference --out reports/closed-loop
     python -m sysid.evaluate ... --damper reports/bouc-wen-utfsm_mts --frame scaled
     python -m sysid.evaluate --inverse a/inv b/inv --reference a/ref b/ref --robustness --out reports/closed-loop
+    python -m sysid.evaluate --inverse a/inv --reference a/ref --tuned-inverse t/inverse/model \
+        --tuned-reference t/reference/model --out reports/closed-loop
 """
 
 from __future__ import annotations
@@ -77,13 +90,14 @@ from sysid.control.registry import entries
 from sysid.control.simulate import ClosedLoop
 from sysid.control.structure import ShearFrame
 from sysid.design.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
-from sysid.evaluate.acceptance import ACCELERATION_NOTE, PAPER_TABLE, acceptance
+from sysid.evaluate.acceptance import ACCELERATION_NOTE, PAPER_TABLE, TUNED, acceptance
 from sysid.evaluate.families import build_families, choose_headlines
 from sysid.evaluate.protocol import (
     DEFAULT_PLANT_CARD,
     EvalConfig,
     acceptance_frequency_ratios,
     as_pairs,
+    as_tuned_pairs,
     controller_dt,
     load_models,
     pairs_dt,
@@ -103,6 +117,7 @@ from sysid.evaluate.summary import (
     case_results,
     comparisons,
     is_reference_case,
+    pair_keys,
     pairs_summary,
     protocol_record,
     random_entry,
@@ -141,6 +156,7 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
              damper: Plant | ClassicBoucWen | SpencerBoucWen | str | None = None,
              plant_card: str | Path | None = None, include: Sequence[str] = (),
              ground_motions: Sequence[Any] = (),
+             tuned_pairs: Sequence[tuple[MLPPolicy, MLPPolicy]] | None = None,
              log: Callable[[str], None] | None = None) -> tuple[dict, dict]:
     """Run the closed-loop protocol.
 
@@ -161,6 +177,12 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
         Registry entries off the default set (``evaluated=False``) to run too.
     ground_motions : sequence of GroundMotion
         Recorded ground motions (:func:`sysid.data.ground_motion.read_ground_motion`) added to the stress cases.
+    tuned_pairs : sequence of (MLPPolicy, MLPPolicy), optional
+        Loop-tuned network pairs, ``(inverse, reference)`` each (as :func:`load_models` returns them), paired in
+        order: ``nn_mrc_tuned`` (the NN-MRC controller with the first, at NN-MRC's ``g`` and ``i_max``) beside
+        NN-MRC, ``nn_mrc_tuned_pair{k}`` and ``results["pairs_tuned"]`` for the others, and the acceptance
+        criteria for it under ``results["acceptance_tuned"]``. They must sample at the rate of ``inverse`` and
+        ``reference``. None or empty: none (the results are those of a run without them).
     log : callable, optional
         Progress messages.
 
@@ -174,14 +196,16 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
     cfg = config or EvalConfig()
     say = log or (lambda s: None)
     pairs = as_pairs(inverse, reference)
+    tuned = as_tuned_pairs(tuned_pairs)
     seeds = cfg.random_seeds()
-    dt = pairs_dt(pairs)
+    dt = pairs_dt(pairs + tuned)
     plant = as_plant(damper)
     frame, frame_info = resolve_frame(frame, plant)
     covariance = plant_covariance(plant, plant_card) if cfg.robustness else None
     cl = ClosedLoop(frame, plant, dt=dt)
     cal = calibrate(frame)
-    fam, diag, pairfam = build_families(cal, frame, plant, pairs, cfg, passive_on_grid(plant, cfg), include, dt=dt)
+    fam, diag, pairfam = build_families(cal, frame, plant, pairs, cfg, passive_on_grid(plant, cfg), include, dt=dt,
+                                        tuned_pairs=tuned)
     allf = {**fam, **diag, **pairfam}
     timings: dict[str, float] = {}
     exc = harmonic_case(frame, frame_info)
@@ -198,7 +222,9 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
 
     results = case_results(runs, fam, diag)
     comparisons(results, runs, fam)
-    results["pairs"] = pairs_summary(pairs, [k for k, f in allf.items() if f.rule.rule == "validation"], allf, runs)
+    results["pairs"] = pairs_summary(pairs, pair_keys(allf, "nn_mrc"), allf, runs)
+    if TUNED in fam:
+        results["pairs_tuned"] = pairs_summary(tuned, pair_keys(allf, TUNED), allf, runs)
     results["calibration"] = calibration_record(cal, cl)
     rob_protocol, robust_samples = (_robustness(results, cl, fam, exc, cfg, covariance, timings, say)
                                     if cfg.robustness else (None, None))
@@ -208,6 +234,8 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
     if unident is not None:
         results["unidentified_dynamics"] = unident
     results["acceptance"] = acceptance(results)
+    if TUNED in fam:
+        results["acceptance_tuned"] = acceptance(results, controller=TUNED)
     results["reference_checks"] = (reference_checks(results) if is_reference_case(plant, frame) else
                                    {"note": "docs/method.md section 6 values apply to the Table 1 damper on the "
                                             "reference frame only; not applicable to this plant and frame"})
@@ -220,6 +248,7 @@ def evaluate(inverse: MLPPolicy | Sequence[MLPPolicy], reference: MLPPolicy | Se
         "config": asdict(cfg),
         "inverse": pairs[0][0].describe(),
         "reference": pairs[0][1].describe(),
+        **({"tuned_inverse": tuned[0][0].describe(), "tuned_reference": tuned[0][1].describe()} if tuned else {}),
         "timings_s": timings,
     }
     return round_floats(results), responses(runs, fam, diag, plant, robust_samples)
@@ -229,10 +258,10 @@ def _robustness(results: dict[str, Any], cl: ClosedLoop, fam: dict, exc, cfg: Ev
                 timings: dict[str, float], say: Callable[[str], None]) -> tuple[dict, dict]:
     """Run the robustness study on the headline controllers of the registry's studied entries; adds
     ``results["robustness"]`` and returns the study's protocol record and samples."""
-    from sysid.evaluate.robustness import CONTROLLERS, run_robustness
+    from sysid.evaluate.robustness import run_robustness, studied
 
     t0 = time.perf_counter()
-    heads = {k: fam[k].variants[fam[k].headline] for k in CONTROLLERS}
+    heads = {k: fam[k].variants[fam[k].headline] for k in studied(fam)}
     ntr = {k: max(fam[k].n_transient, 20) for k in heads}
     visc = min(v["x5"] for v in results["harmonic"]["passive_viscous"]["variants"].values())
     summary, samples, protocol = run_robustness(

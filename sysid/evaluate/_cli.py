@@ -21,6 +21,13 @@ def build_parser() -> argparse.ArgumentParser:
                          "with different seeds, paired in order with --reference (the first pair is the headline)")
     ap.add_argument("--reference", metavar="DIR", nargs="+",
                     help="F+NS reference model folder(s) (python -m sysid.fit reference), as many as --inverse")
+    ap.add_argument("--tuned-inverse", metavar="DIR", nargs="+", default=[],
+                    help="loop-tuned inverse network folder(s) (the inverse networks of NN-MRC fine-tuned on the "
+                         "closed-loop response, a policy.json or network folder), paired in order with "
+                         "--tuned-reference: adds nn_mrc_tuned, NN-MRC with the tuned pair at NN-MRC's g, to every "
+                         "table, figure and robustness scenario, with its acceptance reported apart")
+    ap.add_argument("--tuned-reference", metavar="DIR", nargs="+", default=[],
+                    help="loop-tuned reference network folder(s), as many as --tuned-inverse")
     ap.add_argument("--damper", default="table1", metavar="DIR|table1",
                     help="the plant: a joint Bouc-Wen fit (python -m sysid.fit bouc-wen; classic or Spencer) whose "
                          "command range sets every current level, or table1 (the paper's damper, 0-2 A; default)")
@@ -39,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "in the working directory or beside --out)")
     ap.add_argument("--include", metavar="KEY", nargs="+", default=[],
                     help="controllers of the registry outside the default set to evaluate too (an entry with "
-                         "evaluated=False; the bundled registry evaluates every entry by default)")
+                         "evaluated=False; the bundled registry evaluates every entry by default, nn_mrc_tuned with "
+                         "--tuned-inverse/--tuned-reference)")
     ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
     gm = ap.add_argument_group("your ground motions (added to the stress cases)")
     gm.add_argument("--ground-motion", metavar="FILE", action="append", default=[],
@@ -82,7 +90,10 @@ def _command(args: argparse.Namespace, seed: int) -> str:
             parts += [flag, f"{v:g}"]
     if args.no_stress:
         parts.append("--no-stress")
-    parts += ["--inverse", *(args.inverse or []), "--reference", *(args.reference or []), "--out", args.out]
+    parts += ["--inverse", *(args.inverse or []), "--reference", *(args.reference or [])]
+    if args.tuned_inverse or args.tuned_reference:
+        parts += ["--tuned-inverse", *args.tuned_inverse, "--tuned-reference", *args.tuned_reference]
+    parts += ["--out", args.out]
     return " ".join(shlex.quote(p) if i else p for i, p in enumerate(parts))
 
 
@@ -114,29 +125,37 @@ def _run(args: argparse.Namespace) -> int:
     if len(inv_dirs) != len(ref_dirs):
         raise SysidError(f"{len(inv_dirs)} --inverse but {len(ref_dirs)} --reference folders: give one reference "
                          f"network per inverse network, paired in order")
+    if len(args.tuned_inverse) != len(args.tuned_reference):
+        raise SysidError(f"{len(args.tuned_inverse)} --tuned-inverse but {len(args.tuned_reference)} "
+                         f"--tuned-reference folders: give one loop-tuned reference network per loop-tuned inverse "
+                         f"network, paired in order")
     plant = load_plant(args.damper)
     resolve_frame(args.frame, plant)  # refuse a bad --damper or --frame before loading the networks
     card = resolve_plant_card(plant, args.plant_card, out=args.out)
     if args.robustness:
         plant_covariance(plant, card)  # and a missing covariance
     pairs = [load_models(i, r) for i, r in zip(inv_dirs, ref_dirs, strict=True)]
+    tuned = [load_models(i, r) for i, r in zip(args.tuned_inverse, args.tuned_reference, strict=True)]
     res, responses = evaluate([p[0] for p in pairs], [p[1] for p in pairs], config=cfg, damper=plant,
                               frame=args.frame, plant_card=card, include=args.include,
-                              ground_motions=gms, log=print)
+                              ground_motions=gms, tuned_pairs=tuned, log=print)
     res["meta"]["timings_s"]["total_s"] = time.perf_counter() - t0
     res["meta"]["command"] = _command(args, cfg.seed)
     res = write_report(res, responses, args.out)
-    acc = res["acceptance"]
     H = res["harmonic"]
     print("harmonic x5 [mm]: " + ", ".join(f"{k} {1e3 * v['x5']:.2f}" for k, v in H.items()))
     print("sweep peak x5 [mm]: " + ", ".join(f"{k} {1e3 * v['x5_peak']:.2f}" for k, v in res["sweep"].items()))
-    print(f"acceptance: {'all pass' if acc['all_pass'] else 'FAIL'} "
-          f"({sum(c['pass'] for c in acc['criteria'])}/{len(acc['criteria'])})"
-          + (f"; {len(acc['not_assessed'])} not assessed (--robustness)" if acc.get("not_assessed") else "")
-          + (f"; {len(acc['caveats'])} caveat(s), see table.md" if acc.get("caveats") else ""))
-    for c in acc["criteria"]:
-        if not c["pass"]:
-            print(f"  FAIL: {c['name']}")
+    for block, what in (("acceptance", "acceptance"), ("acceptance_tuned", "acceptance of the loop-tuned networks")):
+        acc = res.get(block)
+        if acc is None:
+            continue
+        print(f"{what}: {'all pass' if acc['all_pass'] else 'FAIL'} "
+              f"({sum(c['pass'] for c in acc['criteria'])}/{len(acc['criteria'])})"
+              + (f"; {len(acc['not_assessed'])} not assessed (--robustness)" if acc.get("not_assessed") else "")
+              + (f"; {len(acc['caveats'])} caveat(s), see table.md" if acc.get("caveats") else ""))
+        for c in acc["criteria"]:
+            if not c["pass"]:
+                print(f"  FAIL: {c['name']}")
     print(f"wrote {args.out}/results.json, table.md, README.md and {len(res['figures'])} figures "
           f"in {time.perf_counter() - t0:.1f} s")
     return 0

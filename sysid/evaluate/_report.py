@@ -9,6 +9,7 @@ import numpy as np
 
 from sysid._io import write_json, write_text
 from sysid.control.registry import labels
+from sysid.evaluate.acceptance import REFERENCE_NETWORK, SUBJECTS, TUNED
 from sysid.report import fmt, md_table, save_figure
 
 #: result key -> figure label, from the registry
@@ -20,17 +21,19 @@ def _mm(v):
 
 
 def paper_table(res: dict) -> str:
-    """The paper's Table with our numbers beside it."""
+    """The paper's Table with our numbers beside it (and the loop-tuned NN-MRC's, which the paper has not)."""
     H = res["harmonic"]
     paper = res["paper"]
+    tuned = TUNED in H
     rows = []
     units = {"x1": "m", "x5": "m", "a1": "m/s^2", "a5": "m/s^2"}
     for k in ("x1", "x5", "a1", "a5"):
         row = [f"RMS({k}^max) [{units[k]}]"]
         for c in ("passive_viscous", "mr_viscous", "nn_mrc"):
             row += [paper[c][k], H[c][k]]
-        rows.append(row)
-    head = ["measure", "passive viscous: paper", "ours", "viscous with MR: paper", "ours", "NN-MRC: paper", "ours"]
+        rows.append(row + ([H[TUNED][k]] if tuned else []))
+    head = (["measure", "passive viscous: paper", "ours", "viscous with MR: paper", "ours", "NN-MRC: paper", "ours"]
+            + ([f"{LABELS[TUNED]}: ours"] if tuned else []))
     return md_table(head, rows, digits=3)
 
 
@@ -116,9 +119,10 @@ def variants_table(res: dict) -> str:
     return md_table(head, rows, digits=3)
 
 
-def acceptance_table(res: dict) -> str:
-    """Pass/fail of the acceptance criteria (with the passes over the network pairs when there are several)."""
-    acc = res["acceptance"]
+def acceptance_table(res: dict, block: str = "acceptance") -> str:
+    """Pass/fail of the acceptance criteria of ``res[block]`` (``"acceptance"``: NN-MRC's; ``"acceptance_tuned"``:
+    the loop-tuned networks'), with the passes over the network pairs when there are several."""
+    acc = res[block]
     multi = any("pairs" in c for c in acc["criteria"])
     rows = []
     for k, c in enumerate(acc["criteria"], 1):
@@ -141,10 +145,10 @@ def acceptance_table(res: dict) -> str:
     return md_table(head, rows, digits=3)
 
 
-def reported_table(res: dict) -> str:
-    """Numbers reported beside the criteria, with the reason they carry none."""
+def reported_table(res: dict, block: str = "acceptance") -> str:
+    """Numbers reported beside the criteria of ``res[block]``, with the reason they carry none."""
     rows = []
-    for r in res["acceptance"].get("reported", []):
+    for r in res[block].get("reported", []):
         u = r.get("unit", "-")
         val = fmt(_value(r["value"], u), 3) + (f" +- {fmt(_value(r['std'], u), 2)}" if r.get("std") is not None
                                                else "")
@@ -154,9 +158,10 @@ def reported_table(res: dict) -> str:
                     digits=3)
 
 
-def pairs_table(res: dict) -> str:
-    """NN-MRC with every network pair, and the spread."""
-    P = res["pairs"]
+def pairs_table(res: dict, block: str = "pairs") -> str:
+    """NN-MRC with every network pair, and the spread (``block="pairs_tuned"``: the loop-tuned NN-MRC with every
+    loop-tuned pair)."""
+    P = res[block]
     rows = [[r["pair"], r["variant"], _mm(r["x5"]), r["a1"], r["a5"], _mm(r["sweep_x5_peak"]),
              _mm(r["random_x5_rms"]), r.get("force_max"), r["inverse"][:60], r["reference"][:60]] for r in P["rows"]]
     sp = P["spread"]
@@ -229,24 +234,24 @@ def reference_table(res: dict) -> str:
     return md_table(["case", "x5 ours [mm]", "x5 docs/method.md [mm]", "difference [%]", "within 15%"], rows, digits=3)
 
 
-def _no_caveat_line(res: dict) -> str:
-    """What "no caveat" means, with the numbers: each measure below its threshold, none of them zero."""
+def _no_caveat_line(res: dict, key: str = "nn_mrc") -> str:
+    """What "no caveat" means for controller ``key``, with the numbers: each measure below its threshold, none of
+    them zero."""
     from sysid.design.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 
-    dev = (res.get("diagnostics", {}).get("reference_network") or {}).get("error_rel_rms")
-    h_spread = res["harmonic"]["nn_mrc"].get("x5_spread", 0.0)
-    s_spread = res["sweep"]["nn_mrc"].get("max_spread", 0.0)
+    dev = (res.get("diagnostics", {}).get(REFERENCE_NETWORK[key]) or {}).get("error_rel_rms")
+    h_spread = res["harmonic"][key].get("x5_spread", 0.0)
+    s_spread = res["sweep"][key].get("max_spread", 0.0)
     dev_txt = (f"the reference network's force differs from the ideal F+NS law by {100 * dev:.0f}% RMS on the "
-               f"NN-MRC trajectory" if dev is not None else "no reference-network deviation measured")
+               f"{SUBJECTS[key][1]} trajectory" if dev is not None else "no reference-network deviation measured")
     return (f"Caveats: none above their thresholds: {dev_txt} (a caveat above "
             f"{100 * CAVEAT_REFERENCE_DEVIATION:.0f}%); "
             f"the per-cycle x5 peaks spread by {100 * h_spread:.0f}% of J in the harmonic case and by up to "
             f"{100 * s_spread:.0f}% over the sweep (a caveat above {100 * CAVEAT_SPREAD:.0f}%).")
 
 
-def tables_body(res: dict) -> str:
-    """Markdown of the paper-style, acceptance, random, acceleration, pair, robustness and all-controller tables."""
-    acc = res["acceptance"]
+def _verdict_line(acc: dict) -> str:
+    """The verdict of an acceptance block: the passes, what they test, the limits of the device and law."""
     n_ok, n_all = sum(c["pass"] for c in acc["criteria"]), len(acc["criteria"])
     verdict = (f"**{'All' if acc['all_pass'] else 'NOT all'} assessed criteria pass** ({n_ok} of {n_all})"
                + (f"; {len(acc['not_assessed'])} not assessed" if acc.get("not_assessed") else "") + ".")
@@ -262,19 +267,41 @@ def tables_body(res: dict) -> str:
                        + "; ".join(f"{d['name']} (exact inverse {fmt(_value(d['exact_inverse'], d['unit']), 3)} "
                                   f"{_UNIT.get(d['unit'], d['unit'])})" for d in lim)
                        + "." if lim else ""))
+    return verdict
+
+
+def _acceptance_parts(res: dict, block: str, key: str) -> list[str]:
+    """The verdict, the criteria, the numbers reported beside them, the diagnosis and the caveats of the
+    acceptance ``res[block]`` of controller ``key`` (lines of markdown, after the section title)."""
+    acc = res[block]
+    name = SUBJECTS[key][1]
+    parts = [_verdict_line(acc), "", acceptance_table(res, block), "",
+             f"Ratios: {name} over the reference of the criterion (for the robustness criteria: the 95th percentile "
+             "of x5 over the nominal viscous damper's). Reported beside the criteria:", "", reported_table(res, block),
+             ""]
+    if acc["why"]:
+        parts += [f"Why the {name} misses:", ""] + [f"- {w}" for w in acc["why"]] + [""]
+    else:
+        parts += ["Diagnosis (all criteria pass):", ""] + [f"- {w}" for w in acc["diagnosis"]] + [""]
+    caveats = acc.get("caveats") or []
+    parts += (["**Caveats** (the verdict above may not be trustworthy):", ""] + [f"- {w}" for w in caveats] + [""]
+              if caveats else [_no_caveat_line(res, key), ""])
+    return parts
+
+
+def tables_body(res: dict) -> str:
+    """Markdown of the paper-style, acceptance, random, acceleration, pair, robustness and all-controller tables
+    (with the loop-tuned networks' acceptance and pairs apart, where they ran)."""
     parts = ["## The paper's table beside ours (harmonic case)", "",
               "RMS over the steady-state cycles of each cycle's peak (the paper's 'mm' in the x1 row is a typo "
               "for m). Paper numbers are for its own, unpublished frame.", "", paper_table(res), "",
-              "## Acceptance (NN-MRC)", "", verdict, "", acceptance_table(res), "",
-              "Ratios: NN-MRC over the reference of the criterion (for the robustness criteria: the 95th percentile "
-              "of x5 over the nominal viscous damper's). Reported beside the criteria:", "", reported_table(res), ""]
-    if res["acceptance"]["why"]:
-        parts += ["Why the NN-MRC misses:", ""] + [f"- {w}" for w in res["acceptance"]["why"]] + [""]
-    else:
-        parts += ["Diagnosis (all criteria pass):", ""] + [f"- {w}" for w in res["acceptance"]["diagnosis"]] + [""]
-    caveats = res["acceptance"].get("caveats") or []
-    parts += (["**Caveats** (the verdict above may not be trustworthy):", ""] + [f"- {w}" for w in caveats] + [""]
-              if caveats else [_no_caveat_line(res), ""])
+              "## Acceptance (NN-MRC)", "", *_acceptance_parts(res, "acceptance", "nn_mrc")]
+    if res.get("acceptance_tuned"):
+        parts += [f"## Acceptance of the loop-tuned networks ({TUNED})", "",
+                  f"The same criteria, against the same references, for {TUNED}: NN-MRC with the loop-tuned "
+                  f"network pair{'s' if res.get('pairs_tuned', {}).get('n', 1) > 1 else ''}, at NN-MRC's g. "
+                  "NN-MRC's acceptance above does not count them.", "",
+                  *_acceptance_parts(res, "acceptance_tuned", TUNED)]
     rp = res["protocol"]["random"]
     parts += ["## Random excitation", "",
               f"{rp.get('n_records', 1)} Kanai-Tajimi records of {rp['duration_s']:g} s (seeds "
@@ -285,6 +312,9 @@ def tables_body(res: dict) -> str:
               "## Accelerations", "", acceleration_table(res), ""]
     if res.get("pairs", {}).get("n", 1) > 1:
         parts += ["## NN-MRC over the network pairs", "", pairs_table(res), ""]
+    if res.get("pairs_tuned") and max(res["pairs_tuned"]["n"], res.get("pairs", {}).get("n", 1)) > 1:
+        parts += ["## NN-MRC with the loop-tuned networks, over the tuned pairs", "", pairs_table(res, "pairs_tuned"),
+                  ""]
     if res.get("robustness"):
         parts += ["## Robustness (harmonic case)", "",
                   "Median of x5 / nominal best passive viscous x5, [5th, 95th percentile], and the share of samples "
@@ -503,9 +533,9 @@ def fig_stress(res: dict, out: Path) -> str | None:
     fig, axs = plt.subplots(1, 2, figsize=(13, 4.5), sharex=True)
     xs = np.arange(len(labels))
     for k, per in st["controllers"].items():
-        style = "o-" if k == "nn_mrc" else ".--"
+        style = {"nn_mrc": "o-", TUNED: "s-"}.get(k, ".--")
         for ax, key in zip(axs, ("drift_peak", "acc_peak"), strict=True):
-            ax.plot(xs, [e["J"][key] for e in per], style, lw=2.2 if k == "nn_mrc" else 1, label=k)
+            ax.plot(xs, [e["J"][key] for e in per], style, lw=2.2 if k in ("nn_mrc", TUNED) else 1, label=k)
     for ax, t in zip(axs, ("J1: peak drift / uncontrolled", "J2: peak acceleration / uncontrolled"), strict=True):
         ax.axhline(1.0, color="k", lw=0.8)
         ax.set_title(t)
@@ -535,7 +565,7 @@ def write_report(res: dict, responses: dict, out: str | Path) -> dict[str, Any]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figs: list[str] = []
-    for ctl in ("nn_mrc", "mr_viscous"):
+    for ctl in ("nn_mrc", TUNED, "mr_viscous"):
         for fn in (fig_time_history, fig_loops, fig_current):
             f = fn(responses, ctl, out)
             if f:
@@ -660,6 +690,8 @@ def _readme(res: dict, figs: list[str]) -> str:
         *_robustness_lines(p),
         f"- F+NS amplitude estimate: `{p['amplitude_estimate']}` (sqrt(x^2 + (xdot/omega1)^2)).",
         f"- Networks: {m['inverse']}; {m['reference']}.",
+        *([f"- Loop-tuned networks ({TUNED}): {m['tuned_inverse']}; {m['tuned_reference']}."]
+          if "tuned_inverse" in m else []),
         "- Variant selection: " + "; ".join(f"{k}: {v}" for k, v in p["selection"].items()) + ".",
         f"- Run time: harmonic {t['harmonic_s']:.1f} s, sweep {t['sweep_s']:.1f} s, validation "
         f"{t.get('validation_s', 0):.1f} s, random {t['random_s']:.1f} s"

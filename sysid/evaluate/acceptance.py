@@ -24,15 +24,31 @@ realisation criteria, the controller criteria the device and law can meet, and l
 without a criterion, with the reason: a1 (harmonic and random; :data:`ACCELERATION_NOTE`), random a5, the
 constant current best on the harmonic case, NN-MRC over the exact inverse per random record (mean and spread),
 and the spread over the network pairs.
+
+The same criteria judge the loop-tuned NN-MRC (result key :data:`TUNED`, ``acceptance(res, controller=TUNED)``,
+``results["acceptance_tuned"]``), each for every loop-tuned pair (``results["pairs_tuned"]``), against the same
+references; the diagnosis lines that read the diagnostics of the networks evaluated (the error split through
+``fns_nn_inverse``, ``reference_exact_inverse``, ``nn_mrc_other_history``) are NN-MRC's only, the tuned
+networks' are set against NN-MRC's instead. NN-MRC's own acceptance never reads the tuned controller.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from sysid._errors import SysidError
 from sysid.design.validation import CAVEAT_REFERENCE_DEVIATION, CAVEAT_SPREAD
 
-__all__ = ["ACCELERATION_NOTE", "PAPER_TABLE", "REALISATION", "acceptance"]
+__all__ = ["ACCELERATION_NOTE", "PAPER_TABLE", "REALISATION", "REFERENCE_NETWORK", "SUBJECTS", "TUNED", "acceptance"]
+
+#: result key of NN-MRC with the loop-tuned networks (its registry entry, :mod:`sysid.control.registry`)
+TUNED = "nn_mrc_tuned"
+
+#: the controllers the acceptance judges: result key -> (its per-pair block of the results, its name in the lines)
+SUBJECTS = {"nn_mrc": ("pairs", "NN-MRC"), TUNED: ("pairs_tuned", "NN-MRC (loop-tuned)")}
+
+#: result key -> the ``diagnostics`` key of its reference network's deviation from the F+NS law
+REFERENCE_NETWORK = {"nn_mrc": "reference_network", TUNED: "reference_network_tuned"}
 
 #: the criteria that test the networks against the model-based controller they approximate (the MR damper driven
 #: by the exact Bouc-Wen inverse tracking the same F+NS law); the others test the controller against what a user
@@ -68,7 +84,7 @@ def _crit(cid: str, name: str, value: float, threshold: float, passes: bool, rat
 _REF_KEYS = ("H", "S", "R", "dg", "visc", "visc_s", "visc_a5", "visc_a1", "on_s", "ex", "bp", "best_r", "n_rec")
 
 
-def _references(res: dict) -> dict:
+def _references(res: dict, key: str = "nn_mrc") -> dict:
     """The results the criteria read and the references they are judged against (best passive dampers, the
     exact inverse, the number of random records)."""
     H, S, R = res["harmonic"], res["sweep"], res["random"]
@@ -82,42 +98,42 @@ def _references(res: dict) -> dict:
     bp = res.get("random_best_passive") or {"controller": "passive_viscous", "variant": R["passive_viscous"]["variant"],
                                             "x5_rms": R["passive_viscous"]["x5_rms"]}
     best_r = bp["x5_rms"]
-    n_rec = R["nn_mrc"].get("n_records", 1)
+    n_rec = R[key].get("n_records", 1)
     return dict(zip(_REF_KEYS, (H, S, R, dg, visc, visc_s, visc_a5, visc_a1, on_s, ex, bp, best_r, n_rec),
                     strict=True))
 
 
-def _main_criteria(res: dict, ref: dict) -> list[dict]:
-    """Criteria 1-6 (with 4b, 4c) for every network pair, each with what it tests and, for a controller
-    criterion, the exact inverse on the same check."""
+def _main_criteria(res: dict, ref: dict, key: str = "nn_mrc") -> list[dict]:
+    """Criteria 1-6 (with 4b, 4c) of controller ``key`` for every network pair, each with what it tests and, for
+    a controller criterion, the exact inverse on the same check."""
     H, S, R, dg, visc, visc_s, visc_a5, visc_a1, on_s, ex, bp, best_r, n_rec = (ref[k] for k in _REF_KEYS)
     # pair 1 from the headline entries (so the criteria follow them), further pairs from their rows
-    rows = [{"x5": H["nn_mrc"]["x5"], "a5": H["nn_mrc"]["a5"], "sweep_x5_peak": S["nn_mrc"]["x5_peak"],
-             "random_x5_rms": R["nn_mrc"]["x5_rms"]}]
+    rows = [{"x5": H[key]["x5"], "a5": H[key]["a5"], "sweep_x5_peak": S[key]["x5_peak"],
+             "random_x5_rms": R[key]["x5_rms"]}]
     # the model-based controller the networks approximate, on the same checks: where it fails a controller
     # criterion too, the shortfall is the device's and the law's, not the networks'
     exact = {"x5": ex, "a5": H["exact_inverse_fns"]["a5"], "sweep_x5_peak": S["exact_inverse_fns"]["x5_peak"],
              "random_x5_rms": R["exact_inverse_fns"]["x5_rms"]}
     ex_s, ex_r = exact["sweep_x5_peak"], exact["random_x5_rms"]
-    rows += [r for r in (res.get("pairs") or {}).get("rows", [])[1:]]
+    rows += [r for r in (res.get(SUBJECTS[key][0]) or {}).get("rows", [])[1:]]
     checks = [
-        ("harmonic_x5", "harmonic x5: nn_mrc <= 0.85 x best passive viscous", "x5", 0.85 * visc, visc,
+        ("harmonic_x5", f"harmonic x5: {key} <= 0.85 x best passive viscous", "x5", 0.85 * visc, visc,
          lambda v: v <= 0.85 * visc, "m"),
-        ("sweep_vs_viscous", "sweep peak x5: nn_mrc <= 0.95 x best passive viscous peak", "sweep_x5_peak",
+        ("sweep_vs_viscous", f"sweep peak x5: {key} <= 0.95 x best passive viscous peak", "sweep_x5_peak",
          0.95 * visc_s, visc_s, lambda v: v <= 0.95 * visc_s, "m"),
-        ("sweep_vs_passive_on", "sweep peak x5: nn_mrc < best passive-on peak", "sweep_x5_peak", on_s, on_s,
+        ("sweep_vs_passive_on", f"sweep peak x5: {key} < best passive-on peak", "sweep_x5_peak", on_s, on_s,
          lambda v: v < on_s, "m"),
-        ("vs_exact_inverse", "harmonic x5: nn_mrc within 10% of exact_inverse_fns (not more than 10% above)", "x5",
+        ("vs_exact_inverse", f"harmonic x5: {key} within 10% of exact_inverse_fns (not more than 10% above)", "x5",
          1.10 * ex, ex, lambda v: v <= 1.10 * ex, "m"),
-        ("sweep_vs_exact_inverse", "sweep peak x5: nn_mrc within 10% of exact_inverse_fns", "sweep_x5_peak",
+        ("sweep_vs_exact_inverse", f"sweep peak x5: {key} within 10% of exact_inverse_fns", "sweep_x5_peak",
          1.10 * ex_s, ex_s, lambda v: v <= 1.10 * ex_s, "m"),
-        ("random_vs_exact_inverse", f"random x5 RMS, mean of {n_rec} records: nn_mrc within 10% of "
+        ("random_vs_exact_inverse", f"random x5 RMS, mean of {n_rec} records: {key} within 10% of "
                                     "exact_inverse_fns", "random_x5_rms", 1.10 * ex_r, ex_r,
          lambda v: v <= 1.10 * ex_r, "m"),
-        ("random_x5", f"random x5 RMS, mean of {n_rec} records: nn_mrc <= best passive damper "
+        ("random_x5", f"random x5 RMS, mean of {n_rec} records: {key} <= best passive damper "
                       f"({bp['controller']} {bp['variant']})", "random_x5_rms", best_r, best_r,
          lambda v: v <= best_r, "m"),
-        ("harmonic_a5", "harmonic a5: nn_mrc <= best passive viscous a5", "a5", visc_a5, visc_a5,
+        ("harmonic_a5", f"harmonic a5: {key} <= best passive viscous a5", "a5", visc_a5, visc_a5,
          lambda v: v <= visc_a5, "m/s^2"),
     ]
     crit = []
@@ -135,15 +151,15 @@ def _main_criteria(res: dict, ref: dict) -> list[dict]:
     return crit
 
 
-def _robust_criteria(res: dict) -> tuple[list[dict], list[dict]]:
-    """Criteria 7 and 8 from the robustness study, or their listing as not assessed."""
+def _robust_criteria(res: dict, key: str = "nn_mrc") -> tuple[list[dict], list[dict]]:
+    """Criteria 7 and 8 of controller ``key`` from the robustness study, or their listing as not assessed."""
     crit: list[dict] = []
     not_assessed = []
     rob = res.get("robustness")
-    rob_names = {"robust_mismatch": "mismatch: nn_mrc harmonic x5 <= 0.85 x nominal viscous in >= 95% of the plants",
-                 "robust_realistic": "realistic: nn_mrc harmonic x5 < nominal viscous in >= 95% of the samples"}
-    if rob:
-        mm, rr = rob["mismatch"]["nn_mrc"], rob["realistic"]["nn_mrc"]
+    rob_names = {"robust_mismatch": f"mismatch: {key} harmonic x5 <= 0.85 x nominal viscous in >= 95% of the plants",
+                 "robust_realistic": f"realistic: {key} harmonic x5 < nominal viscous in >= 95% of the samples"}
+    if rob and key in rob["mismatch"]:
+        mm, rr = rob["mismatch"][key], rob["realistic"][key]
 
         def vs_exact(scen: str, key: str, ok) -> dict[str, Any]:
             e = rob[scen].get("exact_inverse_fns")
@@ -166,61 +182,66 @@ def _robust_criteria(res: dict) -> tuple[list[dict], list[dict]]:
     return crit, not_assessed
 
 
-def _reported(res: dict, ref: dict) -> list[dict]:
-    """The numbers reported beside the criteria, each with the reason it has no criterion."""
+def _reported(res: dict, ref: dict, key: str = "nn_mrc") -> list[dict]:
+    """The numbers of controller ``key`` reported beside the criteria, each with the reason it has no
+    criterion."""
     H, S, R, dg, visc, visc_s, visc_a5, visc_a1, on_s, ex, bp, best_r, n_rec = (ref[k] for k in _REF_KEYS)
     # ---- reported beside the criteria (no pass/fail; the reason is stated)
-    nn_h, nn_r = H["nn_mrc"], R["nn_mrc"]
+    nn_h, nn_r = H[key], R[key]
+    pairs_key, name = SUBJECTS[key]
     pv_r = R["passive_viscous"]
     bc = res.get("harmonic_best_constant")
     reported = [
-        {"id": "harmonic_a1", "name": "harmonic a1: nn_mrc vs best passive viscous", "value": nn_h["a1"],
+        {"id": "harmonic_a1", "name": f"harmonic a1: {key} vs best passive viscous", "value": nn_h["a1"],
          "reference": visc_a1, "ratio": nn_h["a1"] / visc_a1, "unit": "m/s^2",
          "paper_ratio": PAPER_TABLE["nn_mrc"]["a1"] / PAPER_TABLE["passive_viscous"]["a1"],
          "note": ACCELERATION_NOTE},
-        {"id": "random_a1", "name": f"random a1 RMS (mean of {n_rec} records): nn_mrc vs passive viscous",
+        {"id": "random_a1", "name": f"random a1 RMS (mean of {n_rec} records): {key} vs passive viscous",
          "value": nn_r["a1_rms"], "reference": pv_r["a1_rms"], "ratio": nn_r["a1_rms"] / pv_r["a1_rms"],
          "unit": "m/s^2", "note": "reported only (as harmonic a1)"},
-        {"id": "random_a5", "name": f"random a5 RMS (mean of {n_rec} records): nn_mrc vs passive viscous",
+        {"id": "random_a5", "name": f"random a5 RMS (mean of {n_rec} records): {key} vs passive viscous",
          "value": nn_r["a5_rms"], "reference": pv_r["a5_rms"], "ratio": nn_r["a5_rms"] / pv_r["a5_rms"],
          "unit": "m/s^2", "note": "reported only: the a5 criterion is on the harmonic case, the paper's"},
     ]
     if bc is not None:
         reported.append({
             "id": "best_constant_harmonic",
-            "name": f"harmonic x5: nn_mrc vs the best constant current ({bc['variant']})",
+            "name": f"harmonic x5: {key} vs the best constant current ({bc['variant']})",
             "value": nn_h["x5"], "reference": bc["x5"], "ratio": nn_h["x5"] / bc["x5"], "unit": "m",
             "note": (f"a single frequency favours a stiff, detuned damper (docs/method.md section 6): the constant "
                      f"current best on the harmonic case ({bc['variant']}) has a sweep peak of "
-                     f"{1e3 * bc['sweep_x5_peak']:.1f} mm against NN-MRC's {1e3 * S['nn_mrc']['x5_peak']:.1f} mm and "
+                     f"{1e3 * bc['sweep_x5_peak']:.1f} mm against {name}'s {1e3 * S[key]['x5_peak']:.1f} mm and "
                      f"a random x5 RMS of {1e3 * bc['random_x5_rms']:.2f} mm; passive-on is judged on the sweep "
                      f"peak, where it is tuned")})
     vx = nn_r.get("vs_exact_inverse")
     if vx:
         reported.append({"id": "random_vs_exact_inverse",
-                         "name": f"random x5 RMS: nn_mrc / exact_inverse_fns, per record (mean +- std of {n_rec})",
+                         "name": f"random x5 RMS: {key} / exact_inverse_fns, per record (mean +- std of {n_rec})",
                          "value": vx["ratio_mean"], "std": vx["ratio_std"], "unit": "-",
                          "note": "the networks' cost on broadband excitation, with its spread over the records"})
-    pr = res.get("pairs") or {}
+    pr = res.get(pairs_key) or {}
     if pr.get("n", 1) > 1:
         sp = pr["spread"]["x5"]
-        reported.append({"id": "pairs_x5", "name": f"harmonic x5 of nn_mrc over the {pr['n']} network pairs",
+        reported.append({"id": "pairs_x5", "name": f"harmonic x5 of {key} over the {pr['n']} network pairs",
                          "value": sp["mean"], "std": sp["std"], "min": sp["min"], "max": sp["max"], "unit": "m",
                          "note": "networks trained with different seeds; every criterion must pass for every pair"})
     return reported
 
 
-def _diagnosis(res: dict, ref: dict) -> list[str]:
-    """The error split and the other reasons, always computed: the why of a failed criterion."""
+def _diagnosis(res: dict, ref: dict, key: str = "nn_mrc") -> list[str]:
+    """The error split and the other reasons of controller ``key``, always computed: the why of a failed
+    criterion."""
     H, S, R, dg, visc, visc_s, visc_a5, visc_a1, on_s, ex, bp, best_r, n_rec = (ref[k] for k in _REF_KEYS)
-    nn_h, nn_r = H["nn_mrc"], R["nn_mrc"]
+    name = SUBJECTS[key][1]
+    nn_h, nn_r = H[key], R[key]
     rob = res.get("robustness")
     # ---- the diagnosis is always computed; it is the "why" when a criterion fails
     why = []
     d = nn_h["damper"]
-    fni = dg["fns_nn_inverse"]["harmonic"]["x5"]
-    refnet = dg.get("reference_network", {}).get("error_rel_rms")
+    refnet = dg.get(REFERENCE_NETWORK[key], {}).get("error_rel_rms")
     nn = nn_h["x5"]
+    on_trajectory = (f"; the reference network's force differs from the ideal law by {100 * refnet:.0f}% RMS on the "
+                     f"{name} trajectory" if refnet is not None else "")
     why.append(
         f"force tracking: RMS(f - f_des) = {100 * (d.get('tracking_error_rel') or 0):.0f}% of RMS(f_des); "
         f"current saturated at i_max {100 * d.get('frac_saturated', 0):.0f}% of the time, zero "
@@ -228,26 +249,34 @@ def _diagnosis(res: dict, ref: dict) -> list[str]:
         f"{100 * d.get('frac_below_0A_force', 0):.0f}%; f_des not dissipative "
         f"{100 * d.get('frac_fdes_nondissipative', 0):.0f}%; current-filter lag RMS(i - u) = "
         f"{d.get('current_lag_rms', 0):.2f} A")
-    why.append(
-        f"error split: exact inverse + ideal F+NS law x5 = {1e3 * ex:.2f} mm; inverse network + ideal law "
-        f"(fns_nn_inverse) = {1e3 * fni:.2f} mm (inverse-network effect {100 * (fni / ex - 1):+.0f}%); "
-        f"inverse network + reference network (nn_mrc) = {1e3 * nn:.2f} mm (reference-network effect "
-        f"{100 * (nn / fni - 1):+.0f}%)" + (f"; the reference network's force differs from the ideal law by "
-                                             f"{100 * refnet:.0f}% RMS on the NN-MRC trajectory"
-                                             if refnet is not None else ""))
-    if "reference_exact_inverse" in dg:
-        rx = dg["reference_exact_inverse"]["harmonic"]["x5"]
-        why.append(f"the other path: reference network + exact inverse (reference_exact_inverse) x5 = {1e3 * rx:.2f} "
-                   f"mm (reference-network effect {100 * (rx / ex - 1):+.0f}% against the ideal law)")
-    if "nn_mrc_other_history" in dg:
-        o = dg["nn_mrc_other_history"]["harmonic"]
-        headline = "desired" if dg["nn_mrc_other_history"].get("force_history") == "measured" else "measured"
-        why.append(f"force history: the inverse network reads the {headline} force history "
-                   f"(chosen by its search, not by this evaluation); fed the other one, NN-MRC gives x5 = "
-                   f"{1e3 * o['x5']:.2f} mm")
+    if key == "nn_mrc":  # the diagnostics of the networks evaluated (fns_nn_inverse, ...) are NN-MRC's
+        fni = dg["fns_nn_inverse"]["harmonic"]["x5"]
+        why.append(
+            f"error split: exact inverse + ideal F+NS law x5 = {1e3 * ex:.2f} mm; inverse network + ideal law "
+            f"(fns_nn_inverse) = {1e3 * fni:.2f} mm (inverse-network effect {100 * (fni / ex - 1):+.0f}%); "
+            f"inverse network + reference network (nn_mrc) = {1e3 * nn:.2f} mm (reference-network effect "
+            f"{100 * (nn / fni - 1):+.0f}%)" + on_trajectory)
+        if "reference_exact_inverse" in dg:
+            rx = dg["reference_exact_inverse"]["harmonic"]["x5"]
+            why.append(f"the other path: reference network + exact inverse (reference_exact_inverse) x5 = "
+                       f"{1e3 * rx:.2f} mm (reference-network effect {100 * (rx / ex - 1):+.0f}% against the ideal "
+                       f"law)")
+        if "nn_mrc_other_history" in dg:
+            o = dg["nn_mrc_other_history"]["harmonic"]
+            headline = "desired" if dg["nn_mrc_other_history"].get("force_history") == "measured" else "measured"
+            why.append(f"force history: the inverse network reads the {headline} force history "
+                       f"(chosen by its search, not by this evaluation); fed the other one, NN-MRC gives x5 = "
+                       f"{1e3 * o['x5']:.2f} mm")
+    else:  # the tuned networks against the exact inverse and the networks evaluated
+        base = H["nn_mrc"]["x5"]
+        why.append(
+            f"error split: exact inverse + ideal F+NS law x5 = {1e3 * ex:.2f} mm; NN-MRC with the networks "
+            f"evaluated (nn_mrc) = {1e3 * base:.2f} mm; with the loop-tuned networks ({key}) = {1e3 * nn:.2f} mm "
+            f"(networks' effect {100 * (nn / ex - 1):+.0f}% against the exact inverse, the tuning's "
+            f"{100 * (nn / base - 1):+.0f}% against nn_mrc)" + on_trajectory)
     ir, er = R["ideal_fns"]["x5_rms"], R["exact_inverse_fns"]["x5_rms"]
     why.append(f"random case (mean of {n_rec} records): ideal F+NS force x5 RMS = {1e3 * ir:.2f} mm, MR + exact "
-               f"inverse = {1e3 * er:.2f} mm, NN-MRC = {1e3 * nn_r['x5_rms']:.2f} +- "
+               f"inverse = {1e3 * er:.2f} mm, {name} = {1e3 * nn_r['x5_rms']:.2f} +- "
                f"{1e3 * nn_r.get('x5_rms_std', 0):.2f} mm, best passive ({bp['controller']} {bp['variant']}) = "
                f"{1e3 * best_r:.2f} mm: the law itself {'beats' if ir <= best_r else 'does not beat'} the best "
                f"passive damper as an ideal force; realised by the MR damper through the exact model inverse it "
@@ -255,41 +284,42 @@ def _diagnosis(res: dict, ref: dict) -> list[str]:
                f"saturation, the current filter), and the networks add "
                f"{100 * (nn_r['x5_rms'] / er - 1):+.0f}% on top")
     ia5, ea5 = H["ideal_fns"]["a5"], H["exact_inverse_fns"]["a5"]
-    why.append(f"harmonic a5: ideal F+NS force {ia5:.3g} m/s^2, MR + exact inverse {ea5:.3g}, NN-MRC "
+    why.append(f"harmonic a5: ideal F+NS force {ia5:.3g} m/s^2, MR + exact inverse {ea5:.3g}, {name} "
                f"{nn_h['a5']:.3g}, best passive viscous {visc_a5:.3g}: the F+NS law "
                f"{'lowers' if ia5 <= visc_a5 else 'raises'} the top-floor acceleration as an ideal force; the MR "
                f"realisation's force steps at the reversals {'keep it' if ea5 <= visc_a5 else 'raise it'} "
                f"({100 * (ea5 / visc_a5 - 1):+.0f}% against viscous with the exact inverse)")
-    if rob:
-        worst = max((s for s in rob if "nn_mrc" in rob[s]), key=lambda s: rob[s]["nn_mrc"]["p95"])
-        why.append(f"robustness: NN-MRC x5 / nominal viscous, 5-95% range, mismatch "
-                   f"{rob['mismatch']['nn_mrc']['p5']:.3f}-{rob['mismatch']['nn_mrc']['p95']:.3f}, realistic "
-                   f"{rob['realistic']['nn_mrc']['p5']:.3f}-{rob['realistic']['nn_mrc']['p95']:.3f}; the scenario "
-                   f"that costs most: {worst} (95th percentile {rob[worst]['nn_mrc']['p95']:.3f})")
-    if H["nn_mrc"].get("x5_spread", 0) > 0.05:
-        why.append(f"in the harmonic case the NN-MRC response is not periodic: per-cycle peaks of x5 spread by "
-                   f"{100 * H['nn_mrc']['x5_spread']:.0f}% of J")
-    if S["nn_mrc"].get("max_spread", 0) > 0.05:
-        why.append(f"over the sweep the NN-MRC response is not periodic at some frequencies (largest spread of the "
-                   f"per-cycle x5 peaks {100 * S['nn_mrc']['max_spread']:.0f}% of J)")
+    if rob and key in rob["mismatch"]:
+        worst = max((s for s in rob if key in rob[s]), key=lambda s: rob[s][key]["p95"])
+        why.append(f"robustness: {name} x5 / nominal viscous, 5-95% range, mismatch "
+                   f"{rob['mismatch'][key]['p5']:.3f}-{rob['mismatch'][key]['p95']:.3f}, realistic "
+                   f"{rob['realistic'][key]['p5']:.3f}-{rob['realistic'][key]['p95']:.3f}; the scenario "
+                   f"that costs most: {worst} (95th percentile {rob[worst][key]['p95']:.3f})")
+    if H[key].get("x5_spread", 0) > 0.05:
+        why.append(f"in the harmonic case the {name} response is not periodic: per-cycle peaks of x5 spread by "
+                   f"{100 * H[key]['x5_spread']:.0f}% of J")
+    if S[key].get("max_spread", 0) > 0.05:
+        why.append(f"over the sweep the {name} response is not periodic at some frequencies (largest spread of the "
+                   f"per-cycle x5 peaks {100 * S[key]['max_spread']:.0f}% of J)")
     return why
 
 
-def _caveats(res: dict, ref: dict) -> list[str]:
-    """Where a pass may be for the wrong reason (a reference network off the law, a response that is not
-    periodic): said next to the verdict, never changing it."""
+def _caveats(res: dict, ref: dict, key: str = "nn_mrc") -> list[str]:
+    """Where a pass of controller ``key`` may be for the wrong reason (a reference network off the law, a
+    response that is not periodic): said next to the verdict, never changing it."""
     H, S, dg = ref["H"], ref["S"], ref["dg"]
-    refnet = dg.get("reference_network", {}).get("error_rel_rms")
+    name = SUBJECTS[key][1]
+    refnet = dg.get(REFERENCE_NETWORK[key], {}).get("error_rel_rms")
     # caveats: the criteria can pass for the wrong reason (a reference network that does not realise the F+NS
     # law, an erratic response); say so next to the verdict
     caveats = []
     if refnet is not None and refnet > CAVEAT_REFERENCE_DEVIATION:
         caveats.append(f"the reference network's force differs from the ideal F+NS law by {100 * refnet:.0f}% RMS on "
-                       f"the NN-MRC trajectory (> {100 * CAVEAT_REFERENCE_DEVIATION:.0f}%): this NN-MRC does not "
+                       f"the {name} trajectory (> {100 * CAVEAT_REFERENCE_DEVIATION:.0f}%): this {name} does not "
                        "realise the F+NS design, so its numbers are those of another, unplanned controller")
-    spread = max(H["nn_mrc"].get("x5_spread", 0), S["nn_mrc"].get("max_spread", 0))
+    spread = max(H[key].get("x5_spread", 0), S[key].get("max_spread", 0))
     if spread > CAVEAT_SPREAD:
-        caveats.append(f"the NN-MRC response is not periodic (per-cycle x5 peaks spread by up to {100 * spread:.0f}% "
+        caveats.append(f"the {name} response is not periodic (per-cycle x5 peaks spread by up to {100 * spread:.0f}% "
                        f"of J, > {100 * CAVEAT_SPREAD:.0f}%): the cycle-peak measures depend on the window")
     return caveats
 
@@ -306,7 +336,7 @@ def _verdict(crit: list[dict]) -> dict:
                                "unit": c["unit"]} for c in limits]}
 
 
-def acceptance(res: dict) -> dict:
+def acceptance(res: dict, controller: str = "nn_mrc") -> dict:
     """The criteria of docs/method.md section 7 on a results dict, the numbers reported beside them, the diagnosis
     and the caveats (module docstring).
 
@@ -315,6 +345,9 @@ def acceptance(res: dict) -> dict:
     res : dict
         The results of :func:`sysid.evaluate.evaluate` (``harmonic``, ``sweep``, ``random``, ``diagnostics``,
         and where present ``random_best_passive``, ``harmonic_best_constant``, ``pairs``, ``robustness``).
+    controller : {"nn_mrc", "nn_mrc_tuned"}
+        The controller judged (a key of :data:`SUBJECTS`): NN-MRC, or NN-MRC with the loop-tuned networks
+        (:data:`TUNED`; its pairs from ``res["pairs_tuned"]``).
 
     Returns
     -------
@@ -323,14 +356,17 @@ def acceptance(res: dict) -> dict:
         several network pairs, ``pairs``), ``all_pass``, ``n_pass``, ``not_assessed``, ``reported``, ``why`` (the
         diagnosis when a criterion fails), ``diagnosis``, ``caveats`` and ``references``.
     """
-    ref = _references(res)
-    rob_crit, not_assessed = _robust_criteria(res)
-    crit = _main_criteria(res, ref) + rob_crit
-    why = _diagnosis(res, ref)
+    key = controller
+    if key not in SUBJECTS:
+        raise SysidError(f"acceptance of {key!r}: the criteria judge {', '.join(SUBJECTS)}")
+    ref = _references(res, key)
+    rob_crit, not_assessed = _robust_criteria(res, key)
+    crit = _main_criteria(res, ref, key) + rob_crit
+    why = _diagnosis(res, ref, key)
     all_pass = bool(all(c["pass"] for c in crit))
     return {"criteria": crit, "all_pass": all_pass, "n_pass": sum(c["pass"] for c in crit), "verdict": _verdict(crit),
-            "not_assessed": not_assessed, "reported": _reported(res, ref), "why": [] if all_pass else why,
-            "diagnosis": why, "caveats": _caveats(res, ref),
+            "not_assessed": not_assessed, "reported": _reported(res, ref, key), "why": [] if all_pass else why,
+            "diagnosis": why, "caveats": _caveats(res, ref, key),
             "references": {"viscous_harmonic_x5": ref["visc"], "viscous_sweep_peak": ref["visc_s"],
                            "viscous_harmonic_a5": ref["visc_a5"], "passive_on_sweep_peak": ref["on_s"],
                            "exact_inverse_fns_harmonic_x5": ref["ex"], "best_passive_random_x5_rms": ref["best_r"]}}

@@ -31,8 +31,9 @@ __all__ = ["BARE_FRAME_STARTUP", "Family", "bare_frame_transient", "build_famili
 class Family:
     """One controller in this run: its registry entry, variants and transient [cycles]; ``headline`` once chosen.
 
-    ``key`` is the entry's key, or ``{key}_pair{k}`` for the entry evaluated with the k-th network pair;
-    ``record`` keeps the harmonic responses (never for the extra pairs); ``info`` holds the entry's extra fields.
+    ``key`` is the entry's key, or ``{key}_pair{k}`` for the entry evaluated with the k-th network pair (``pair``,
+    from 1; of the loop-tuned pairs for a ``tuned`` entry); ``record`` keeps the harmonic responses (never for the
+    extra pairs); ``info`` holds the entry's extra fields.
     """
 
     key: str
@@ -42,6 +43,7 @@ class Family:
     record: bool
     headline: str | None = None  # chosen after the cases have run
     info: dict = field(default_factory=dict)
+    pair: int = 1
 
     @property
     def rule(self) -> Headline:
@@ -64,7 +66,8 @@ def bare_frame_transient(frame: ShearFrame) -> int:
     return int(math.ceil(math.log(1.0 / BARE_FRAME_STARTUP) / (2.0 * math.pi * zeta1) * _HIGHEST_RATIO))
 
 
-def _family(key: str, e: ControllerEntry, ctx: VariantContext, cfg: EvalConfig, record: bool) -> Family | None:
+def _family(key: str, e: ControllerEntry, ctx: VariantContext, cfg: EvalConfig, record: bool,
+            pair: int = 1) -> Family | None:
     variants = e.variants(ctx)
     if not variants:
         return None
@@ -72,37 +75,41 @@ def _family(key: str, e: ControllerEntry, ctx: VariantContext, cfg: EvalConfig, 
     nt = cfg.n_transient_mr_const if e.cls.realisation == REAL_MR_CONST else cfg.n_transient
     if e.cls is NoDamper:  # the bare frame only (a constant current has no law either, but a damper)
         nt = max(nt, bare_frame_transient(ctx.frame))
-    return Family(key, e, variants, nt, record, info=e.info(ctx) if e.info is not None else {})
+    return Family(key, e, variants, nt, record, info=e.info(ctx) if e.info is not None else {}, pair=pair)
 
 
 def build_families(cal: Calibration, frame: ShearFrame, plant: Plant, pairs: Sequence[tuple[MLPPolicy, MLPPolicy]],
                    cfg: EvalConfig, currents: tuple[float, ...],
                    include: Sequence[str] = (), *, dt: float = 1e-3,
+                   tuned_pairs: Sequence[tuple[MLPPolicy, MLPPolicy]] = (),
                    ) -> tuple[dict[str, Family], dict[str, Family], dict[str, Family]]:
     """The main families, the diagnostics and the per-pair families (``{key}_pair{k}``, pairs 2 onwards) of the
     evaluated registry entries (the default ones and those in ``include``), in report order.
 
-    ``currents`` is the passive-on grid [A or V] (:func:`~sysid.evaluate.protocol.passive_on_grid`), ``dt`` the
-    controller interval [s] of the loop (estimators are designed for it).
+    ``pairs`` are the (inverse, reference) network pairs evaluated, ``tuned_pairs`` the loop-tuned ones (the
+    entries realised with them, ``ControllerEntry.tuned``, only when given; their per-pair families run over
+    these pairs). ``currents`` is the passive-on grid [A or V] (:func:`~sysid.evaluate.protocol.passive_on_grid`),
+    ``dt`` the controller interval [s] of the loop (estimators are designed for it).
     """
     inverse, reference = pairs[0]
+    tuned = [dict(tuned_inverse=inv, tuned_reference=ref) for inv, ref in tuned_pairs]
     ctx = VariantContext(cal, frame, plant, inverse, reference, cfg.amplitude, currents, tuple(cfg.clip_r),
-                         cfg.clip_weight, float(dt))
+                         cfg.clip_weight, float(dt), **(tuned[0] if tuned else {}))
+    evaluated = entries(include=tuple(include), tuned=bool(tuned))
     out: dict[str, dict[str, Family]] = {"main": {}, "diagnostic": {}}
-    for e in entries(include=tuple(include)):
+    for e in evaluated:
         f = _family(e.key, e, ctx, cfg, e.record)
         if f is not None:
             out[e.family][e.key] = f
     pairfam = {}
-    for e in entries(include=tuple(include)):
+    for e in evaluated:
         if not e.per_pair:
             continue
-        for k, (inv, ref) in enumerate(pairs):
-            if k > 0:
-                f = _family(f"{e.key}_pair{k + 1}", e, dataclasses.replace(ctx, inverse=inv, reference=ref), cfg,
-                            False)
-                if f is not None:
-                    pairfam[f.key] = f
+        nets = tuned if e.tuned else [dict(inverse=inv, reference=ref) for inv, ref in pairs]
+        for k, kw in enumerate(nets[1:], 2):
+            f = _family(f"{e.key}_pair{k}", e, dataclasses.replace(ctx, **kw), cfg, False, pair=k)
+            if f is not None:
+                pairfam[f.key] = f
     return out["main"], out["diagnostic"], pairfam
 
 
@@ -120,7 +127,8 @@ def _follow(f: Family, target: str | None) -> str:
 def choose_headlines(families: dict[str, Family], harmonic_x5: Callable[[str, str], float],
                      sweep_peak: Callable[[str, str], float]) -> None:
     """Set the headline of every family not chosen on the validation excitations, in order (a family follows
-    one before it). ``harmonic_x5(family, variant)`` and ``sweep_peak(family, variant)`` are in [m]."""
+    one before it; a per-pair family the family of its pair, ``{follow}_pair{k}``, where there is one).
+    ``harmonic_x5(family, variant)`` and ``sweep_peak(family, variant)`` are in [m]."""
     for fk, f in families.items():
         rule = f.rule
         if rule.rule == "validation":
@@ -131,7 +139,8 @@ def choose_headlines(families: dict[str, Family], harmonic_x5: Callable[[str, st
         elif rule.rule == "sweep":
             f.headline = min(among, key=lambda v: sweep_peak(fk, v))
         elif rule.rule == "follow":
-            f.headline = _follow(f, families[rule.follow].headline)
+            lead = families.get(f"{rule.follow}_pair{f.pair}", families[rule.follow])
+            f.headline = _follow(f, lead.headline)
         elif rule.rule == "only":
             f.headline = among[0]
         else:

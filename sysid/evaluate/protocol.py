@@ -25,8 +25,8 @@ from sysid.design.validation import VALIDATION_RATIOS, VALIDATION_SEEDS
 from sysid.evaluate.families import Family
 
 __all__ = ["DEFAULT_DT", "DEFAULT_PLANT_CARD", "VALIDATION_DURATION", "EvalConfig", "acceptance_frequency_ratios",
-           "as_pairs", "controller_dt", "geomean", "load_models", "pairs_dt", "passive_on_grid", "plant_covariance",
-           "resolve_plant_card", "run_harmonic", "run_random", "run_sweep", "run_validation"]
+           "as_pairs", "as_tuned_pairs", "controller_dt", "geomean", "load_models", "pairs_dt", "passive_on_grid",
+           "plant_covariance", "resolve_plant_card", "run_harmonic", "run_random", "run_sweep", "run_validation"]
 
 #: controller interval [s] when neither network states its sample interval (the paper's 1 kHz)
 DEFAULT_DT = 1e-3
@@ -280,6 +280,23 @@ def as_pairs(inverse: MLPPolicy | Sequence[MLPPolicy],
         raise SysidError(f"{len(inv)} inverse and {len(ref)} reference networks: give them in pairs, paired in order "
                          f"(--inverse A B --reference A' B')")
     return list(zip(inv, ref, strict=True))
+
+
+def as_tuned_pairs(tuned_pairs: Sequence[tuple[MLPPolicy, MLPPolicy]] | None) -> list[tuple[MLPPolicy, MLPPolicy]]:
+    """The loop-tuned network pairs as a list of ``(inverse, reference)`` (None: none).
+
+    Raises
+    ------
+    SysidError
+        When an item is not a pair of networks (:class:`MLPPolicy`), with its place.
+    """
+    out = []
+    for k, p in enumerate(tuned_pairs or (), 1):
+        if not (isinstance(p, tuple | list) and len(p) == 2 and all(isinstance(n, MLPPolicy) for n in p)):
+            raise SysidError(f"tuned pair {k} is a {type(p).__name__}, not a pair (inverse, reference) of networks "
+                             f"(load them with sysid.evaluate.load_models(inverse_dir, reference_dir))")
+        out.append((p[0], p[1]))
+    return out
 
 
 def geomean(v) -> float:

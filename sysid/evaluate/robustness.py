@@ -27,6 +27,9 @@ Scenarios (:data:`SCENARIOS`; every controller sees the same plants and noise dr
     All at once: ``n_plants`` samples, each a mismatch plant (its own draws), 2% sensor noise (its own seed),
     a 1-sample delay and the driver.
 
+The controllers studied are :data:`CONTROLLERS` and, in an evaluation with loop-tuned networks, NN-MRC with them
+(``nn_mrc_tuned``, right after NN-MRC; :func:`studied`).
+
 The ideal passive viscous damper has no sensor, command or MR damper: it is not affected (one sample, ratio 1).
 The controllers keep the nominal model: the exact inverse solves the identified model (with the plant's true
 hysteretic state), the networks and gains are those of the nominal evaluation.
@@ -36,7 +39,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -51,7 +54,7 @@ from sysid.control.registry import entries
 from sysid.control.simulate import ClosedLoop, harmonic_scenario
 
 __all__ = ["CONTROLLERS", "SCENARIOS", "RobustnessConfig", "RobustnessPlan", "plan_robustness", "run_robustness",
-           "summarise"]
+           "studied", "summarise"]
 
 #: scenario keys, in report order
 SCENARIOS = ("mismatch", "drift", "noise_1pct", "noise_3pct", "noise_5pct", "delay_1", "delay_2", "delay_3", "driver",
@@ -59,6 +62,17 @@ SCENARIOS = ("mismatch", "drift", "noise_1pct", "noise_3pct", "noise_5pct", "del
 #: controllers of the study (result keys of the evaluation): the registry's entries with a place in it, in order
 CONTROLLERS = tuple(e.key for e in sorted((e for e in entries() if e.robustness is not None),
                                           key=lambda e: e.robustness))
+#: the same with the entries realised with the loop-tuned networks (studied when a run has them)
+_WITH_TUNED = tuple(e.key for e in sorted((e for e in entries(tuned=True) if e.robustness is not None),
+                                          key=lambda e: e.robustness))
+
+
+def studied(controllers: Iterable[str]) -> tuple[str, ...]:
+    """The controllers of the study for the result keys ``controllers`` of a run: every one of
+    :data:`CONTROLLERS`, and those realised with the loop-tuned networks that are in ``controllers``, in the
+    study's order."""
+    have = set(controllers)
+    return tuple(k for k in _WITH_TUNED if k in CONTROLLERS or k in have)
 _NOISE = {"noise_1pct": 0.01, "noise_3pct": 0.03, "noise_5pct": 0.05}
 _DELAY = {"delay_1": 1, "delay_2": 2, "delay_3": 3}
 
@@ -166,7 +180,7 @@ def plan_robustness(loop: ClosedLoop, controllers: dict[str, Controller], excita
     if missing:
         raise DataError(f"robustness: no controller for {', '.join(missing)}")
     model = loop.damper
-    sim = [k for k in CONTROLLERS if not _unaffected(controllers[k])]
+    sim = [k for k in studied(controllers) if not _unaffected(controllers[k])]
     ss = np.random.SeedSequence(int(cfg.seed))
     r_mis, r_drift, r_noise, r_real_pl, r_real_noise = (np.random.default_rng(s) for s in ss.spawn(5))
     n = int(cfg.n_plants)
@@ -222,7 +236,8 @@ def run_robustness(loop: ClosedLoop, controllers: dict[str, Controller], excitat
     loop : ClosedLoop
         The nominal loop (frame, plant = the controllers' model, controller rate).
     controllers : dict
-        Result key -> the headline controller of the evaluation (keys of :data:`CONTROLLERS`).
+        Result key -> the headline controller of the evaluation (every key of :data:`CONTROLLERS`; a studied
+        entry of the loop-tuned networks, ``nn_mrc_tuned``, is studied too when present: :func:`studied`).
     excitation : Harmonic
         The harmonic case.
     n_transient : dict
@@ -257,8 +272,9 @@ def run_robustness(loop: ClosedLoop, controllers: dict[str, Controller], excitat
     res = loop.run(scs, threads=threads)
     t_sim = time.perf_counter() - t0
     say(f"robustness: {len(scs)} scenarios ({sum(s.duration for s in scs):.0f} s simulated) in {t_sim:.1f} s")
-    x5: dict[str, dict[str, list]] = {s: {k: [] for k in CONTROLLERS} for s in SCENARIOS}
-    labels: dict[str, dict[str, list]] = {s: {k: [] for k in CONTROLLERS} for s in SCENARIOS}
+    keys = studied(controllers)
+    x5: dict[str, dict[str, list]] = {s: {k: [] for k in keys} for s in SCENARIOS}
+    labels: dict[str, dict[str, list]] = {s: {k: [] for k in keys} for s in SCENARIOS}
     for (scen, key, lab), r in zip(plan.keys, res, strict=True):
         x5[scen][key].append(r.metrics()["x5"])
         labels[scen][key].append(lab)
@@ -266,7 +282,7 @@ def run_robustness(loop: ClosedLoop, controllers: dict[str, Controller], excitat
     samples: dict[str, dict[str, Any]] = {}
     for scen in SCENARIOS:
         summary[scen], samples[scen] = {}, {}
-        for k in CONTROLLERS:
+        for k in keys:
             if _unaffected(controllers[k]):
                 xs = np.array([viscous_x5])
                 labs = ["not affected (ideal passive device)"]

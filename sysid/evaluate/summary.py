@@ -19,13 +19,14 @@ from sysid.control.policy import MLPPolicy
 from sysid.control.simulate import ClosedLoop, ScenarioResult
 from sysid.control.structure import ShearFrame, reference_frame
 from sysid.design.validation import VALIDATION_RATIOS, VALIDATION_SEEDS, law_forces
+from sysid.evaluate.acceptance import REFERENCE_NETWORK, TUNED
 from sysid.evaluate.families import Family
 from sysid.evaluate.protocol import VALIDATION_DURATION, EvalConfig, acceptance_frequency_ratios
 from sysid.models.bouc_wen import ClassicBoucWen
 
 __all__ = ["REFERENCE_TOL", "REFERENCE_X5", "Runs", "calibration_record", "case_results", "comparisons",
-           "is_reference_case", "pairs_summary", "protocol_record", "random_entry", "reference_checks", "responses",
-           "round_floats"]
+           "is_reference_case", "pair_keys", "pairs_summary", "protocol_record", "random_entry", "reference_checks",
+           "responses", "round_floats"]
 
 #: top-floor x5 [m] a careful simulation of the reference case gives (docs/method.md section 6)
 REFERENCE_X5 = {
@@ -100,7 +101,8 @@ def case_results(runs: Runs, fam: dict[str, Family], diag: dict[str, Family]) ->
 def comparisons(results: dict[str, Any], runs: Runs, fam: dict[str, Family]) -> None:
     """Add the comparisons the acceptance and the report read: the best passive damper on the random case, NN-MRC
     against the exact inverse per record, the constant current best on the harmonic case and the reference
-    network's deviation from the law on the NN-MRC trajectory."""
+    network's deviation from the law on the NN-MRC trajectory; the same for the loop-tuned NN-MRC where it ran
+    (``random.nn_mrc_tuned.vs_exact_inverse``, ``diagnostics.reference_network_tuned``)."""
     rent = runs.rent
     # the best passive damper on the random case (any calibration, any constant current, off)
     cands = [(fk, vk) for fk in ("passive_viscous", "passive_on", "passive_off") for vk in fam[fk].variants]
@@ -108,20 +110,23 @@ def comparisons(results: dict[str, Any], runs: Runs, fam: dict[str, Family]) -> 
     results["random_best_passive"] = {"controller": bfk, "variant": bvk, **{
         k: rent[(bfk, bvk)][k] for k in ("x5_rms", "x5_rms_std", "a1_rms", "a5_rms")}}
     ex_r = [r.metrics()["x5_rms"] for r in runs.rlist[("exact_inverse_fns", fam["exact_inverse_fns"].headline)]]
-    nn_r = [r.metrics()["x5_rms"] for r in runs.rlist[("nn_mrc", fam["nn_mrc"].headline)]]
-    q = np.array(nn_r) / np.array(ex_r)
-    results["random"]["nn_mrc"]["vs_exact_inverse"] = {
-        "ratio_mean": float(q.mean()), "ratio_std": float(q.std(ddof=1)) if q.size > 1 else 0.0,
-        "ratios": q.tolist(), "note": "per record x5 RMS of nn_mrc / exact_inverse_fns (paired on the same record)"}
+    nn_keys = [k for k in ("nn_mrc", TUNED) if k in fam]
+    for key in nn_keys:
+        nn_r = [r.metrics()["x5_rms"] for r in runs.rlist[(key, fam[key].headline)]]
+        q = np.array(nn_r) / np.array(ex_r)
+        results["random"][key]["vs_exact_inverse"] = {
+            "ratio_mean": float(q.mean()), "ratio_std": float(q.std(ddof=1)) if q.size > 1 else 0.0,
+            "ratios": q.tolist(), "note": f"per record x5 RMS of {key} / exact_inverse_fns (paired on the same record)"}
     # the constant current best on the harmonic case (beside passive-on, tuned on the sweep peak)
     bc = min(fam["passive_on"].variants, key=lambda v: runs.hx5("passive_on", v))
     mb = runs.harm[("passive_on", bc)].metrics()
     results["harmonic_best_constant"] = {"variant": bc, "x5": mb["x5"], "a1": mb["a1"], "a5": mb["a5"],
                                          "sweep_x5_peak": runs.speak("passive_on", bc),
                                          "random_x5_rms": rent[("passive_on", bc)]["x5_rms"]}
-    nn = fam["nn_mrc"]
-    results["diagnostics"]["reference_network"] = _reference_net_check(runs.harm[("nn_mrc", nn.headline)],
-                                                                       nn.variants[nn.headline], runs.omega1)
+    for key in nn_keys:
+        nn = fam[key]
+        results["diagnostics"][REFERENCE_NETWORK[key]] = _reference_net_check(
+            runs.harm[(key, nn.headline)], nn.variants[nn.headline], runs.omega1, key)
 
 
 def protocol_record(cfg: EvalConfig, cl: ClosedLoop, plant: Plant, frame_info: dict, exc: Harmonic,
@@ -221,9 +226,15 @@ def _min_distance(vr: Sequence[float], h: float, sweep_ratios: np.ndarray) -> fl
     return float(min(abs(v / a - 1.0) for v in vr for a in acc))
 
 
+def pair_keys(families: dict[str, Family], key: str) -> list[str]:
+    """The families of registry entry ``key`` in this run, one per network pair, pair 1 first (``key``,
+    ``{key}_pair2``, ...)."""
+    return sorted((k for k, f in families.items() if f.entry.key == key), key=lambda k: families[k].pair)
+
+
 def pairs_summary(pairs: Sequence[tuple[MLPPolicy, MLPPolicy]], keys: Sequence[str], families: dict[str, Family],
                   runs: Runs) -> dict:
-    """NN-MRC with every network pair: its headline numbers and their spread."""
+    """NN-MRC (or the loop-tuned NN-MRC) with every network pair: its headline numbers and their spread."""
     rows = []
     rent = runs.rent
     for k, (fk, (inv, ref)) in enumerate(zip(keys, pairs, strict=True)):
@@ -285,8 +296,9 @@ def calibration_record(cal: Calibration, cl: ClosedLoop) -> dict:
     }
 
 
-def _reference_net_check(r: ScenarioResult, ctl: controllers.NNMRC, omega1: float) -> dict:
-    """Reference-network force vs the ideal F+NS law on the NN-MRC's own trajectory (measured window)."""
+def _reference_net_check(r: ScenarioResult, ctl: controllers.NNMRC, omega1: float, key: str = "nn_mrc") -> dict:
+    """Reference-network force vs the ideal F+NS law on the own trajectory (measured window) of ``ctl``, the
+    controller of result key ``key``."""
     if r.response is None:
         return {}
     net, ideal = law_forces(r, ctl.g, omega1)
@@ -294,7 +306,7 @@ def _reference_net_check(r: ScenarioResult, ctl: controllers.NNMRC, omega1: floa
     err = float(np.sqrt(np.mean((net - ideal) ** 2)) / max(ideal_rms, 1e-12))
     return {"error_rel_rms": err, "ideal_force_rms": ideal_rms, "network_force_rms": float(np.sqrt(np.mean(net**2))),
             "note": "reference network output x g vs (g/2)(Ahat sgn(v) - x), Ahat = sqrt(x^2 + (v/omega1)^2), "
-                    "on the NN-MRC harmonic trajectory"}
+                    + ("on the NN-MRC harmonic trajectory" if key == "nn_mrc" else f"on the {key} harmonic trajectory")}
 
 
 def is_reference_case(plant: Plant, frame: ShearFrame) -> bool:

@@ -10,9 +10,13 @@ Stages (each one a CLI command of its own, run in-process):
                            reference frame; three seeds (one in the quick run)
 4. ``nn-mrc-utfsm_mts``    the same for the real damper: its stage-2 Spencer card as the plant of the reference
                            frame sized for it
-5. ``closed-loop``         closed-loop evaluation of the stage-3 pairs (the full run adds the robustness study)
-6. ``closed-loop-utfsm_mts`` the real damper's chain with the stage-4 pairs
-7. ``index.md``            one page linking every card with the headline numbers
+5. ``tune-loop-rotary_mr``, ``tune-loop-utfsm_mts``  the stage-3 and stage-4 pairs fine-tuned by
+                           Levenberg-Marquardt on the closed-loop response (``python -m sysid.fit tune-loop``,
+                           :mod:`sysid.design.loop_tuning`): the evaluation's ``nn_mrc_tuned``
+6. ``closed-loop``         closed-loop evaluation of the stage-3 pairs and their tuned versions (the full run adds
+                           the robustness study)
+7. ``closed-loop-utfsm_mts`` the real damper's chain with the stage-4 pairs and their tuned versions
+8. ``index.md``            one page linking every card with the headline numbers
 
 ``--recipe search`` runs the earlier recipe instead (offline inverse and reference networks chosen by optuna
 searches scored in the loop, :func:`search_stages`); ``benchmarks/bench_pipeline.py`` times both.
@@ -75,11 +79,12 @@ def _nn_mrc(quick: bool, seed: int) -> list[str]:
     return ["--quick", "--seeds", str(seed)] if quick else ["--seeds", ",".join(str(seed + k) for k in range(3))]
 
 
-def _pairs(d: Path, quick: bool) -> list[str]:
-    """The evaluation's ``--inverse ... --reference ...`` for the pairs of an ``nn-mrc`` folder."""
+def _pairs(d: Path, quick: bool, prefix: str = "") -> list[str]:
+    """The evaluation's ``--inverse ... --reference ...`` for the pairs of an ``nn-mrc`` folder (``prefix``
+    ``"tuned-"``: ``--tuned-inverse ... --tuned-reference ...`` for a ``tune-loop`` folder)."""
     names = ["model"] + ([] if quick else ["model-seed1", "model-seed2"])
-    return (["--inverse", *(str(d / "inverse" / n) for n in names)]
-            + ["--reference", *(str(d / "reference" / n) for n in names)])
+    return ([f"--{prefix}inverse", *(str(d / "inverse" / n) for n in names)]
+            + [f"--{prefix}reference", *(str(d / "reference" / n) for n in names)])
 
 
 def stages(out: Path, quick: bool, seed: int, recipe: str = "loop") -> list[Stage]:
@@ -98,14 +103,25 @@ def stages(out: Path, quick: bool, seed: int, recipe: str = "loop") -> list[Stag
         Stage("nn-mrc-utfsm_mts", "fit", ["nn-mrc", "--damper", str(out / "bouc-wen-utfsm_mts"), "--frame", "scaled",
                                           *_nn_mrc(quick, seed), "--quiet", "--out", str(out / "nn-mrc-utfsm_mts")],
               needs=["bouc-wen-utfsm_mts"]),
+        Stage("tune-loop-rotary_mr", "fit", ["tune-loop", "--networks", str(out / "nn-mrc-rotary_mr"), "--damper",
+                                             "table1", *(["--quick"] if quick else []), "--seed", s, "--quiet",
+                                             "--out", str(out / "tune-loop-rotary_mr")], needs=["nn-mrc-rotary_mr"]),
+        Stage("tune-loop-utfsm_mts", "fit", ["tune-loop", "--networks", str(out / "nn-mrc-utfsm_mts"), "--damper",
+                                             str(out / "bouc-wen-utfsm_mts"), "--frame", "scaled",
+                                             *(["--quick"] if quick else []), "--seed", s, "--quiet",
+                                             "--out", str(out / "tune-loop-utfsm_mts")],
+              needs=["bouc-wen-utfsm_mts", "nn-mrc-utfsm_mts"]),
         Stage("closed-loop", "evaluate", [*(["--quick"] if quick else ["--robustness"]), "--seed", s,
-                                          *_pairs(out / "nn-mrc-rotary_mr", quick), "--out", str(out / "closed-loop")],
-              needs=["nn-mrc-rotary_mr"]),
+                                          *_pairs(out / "nn-mrc-rotary_mr", quick),
+                                          *_pairs(out / "tune-loop-rotary_mr", quick, "tuned-"),
+                                          "--out", str(out / "closed-loop")],
+              needs=["nn-mrc-rotary_mr", "tune-loop-rotary_mr"]),
         Stage("closed-loop-utfsm_mts", "evaluate", [*(["--quick"] if quick else []), "--seed", s,
                                                     "--damper", str(out / "bouc-wen-utfsm_mts"), "--frame", "scaled",
                                                     *_pairs(out / "nn-mrc-utfsm_mts", quick),
+                                                    *_pairs(out / "tune-loop-utfsm_mts", quick, "tuned-"),
                                                     "--out", str(out / "closed-loop-utfsm_mts")],
-              needs=["bouc-wen-utfsm_mts", "nn-mrc-utfsm_mts"]),
+              needs=["bouc-wen-utfsm_mts", "nn-mrc-utfsm_mts", "tune-loop-utfsm_mts"]),
     ]
 
 
@@ -466,6 +482,10 @@ def write_index(out: Path, todo: list[Stage], *, quick: bool) -> None:
         elif mtype == "nn_mrc_recipe":
             lines.append(f"- **{st.name}**: loop-trained NN-MRC pairs, validation x5 against the exact inverse F+NS "
                          + ", ".join(f"seed {p['seed']} {_f(p['validation_score'], 4)} (round {p['best_round']})"
+                                     for p in c.get("pairs", [])))
+        elif mtype == "nn_mrc_tuned":
+            lines.append(f"- **{st.name}**: NN-MRC pairs tuned on the closed-loop response, validation score "
+                         + ", ".join(f"{p['pair']} {_f(p['validation_before'], 4)} -> {_f(p['validation_after'], 4)}"
                                      for p in c.get("pairs", [])))
         elif mtype == "reference":
             lines.append(f"- **{st.name}**: NRMSE of f/g " + "; ".join(

@@ -22,10 +22,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "tune-loop", help="NN-MRC's networks fine-tuned by Levenberg-Marquardt on the structure's response",
         description="Fine-tunes the two networks of each loop-trained NN-MRC pair (python -m sysid.fit nn-mrc) by "
                     "Levenberg-Marquardt on the closed-loop response: residuals are the top-floor displacement on "
-                    "tuning excitations of their own (harmonics inside the band, a random and an earthquake-like "
-                    "record, never a validation or an acceptance case) relative to the exact inverse F+NS, plus a "
+                    "tuning excitations of their own (harmonics inside the band at their own amplitudes, never a "
+                    "validation or an acceptance case) relative to the exact inverse F+NS, plus a "
                     "small penalty on the command's increments; the Jacobian comes from forward sensitivities "
-                    "through the loop; early stopping on the validation loop score. Writes OUT/inverse/model*, "
+                    "through the loop, restarted every --horizon periods; early stopping on the validation loop score. "
+                    "Writes OUT/inverse/model*, "
                     "OUT/reference/model* (policy folders the evaluation takes with --tuned-inverse and "
                     "--tuned-reference) and a card.")
     p.add_argument("--networks", required=True, metavar="DIR",
@@ -33,20 +34,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--damper", default="table1", metavar="DIR|table1",
                    help="the plant card the networks were trained for (default table1)")
     add_frame_option(p, "the frame the controller is for")
-    p.add_argument("--max-iter", type=int, default=8, help="Levenberg-Marquardt iterations at most (default 8)")
-    p.add_argument("--patience", type=int, default=2,
-                   help="accepted steps without a lower validation score before stopping (default 2)")
+    p.add_argument("--max-iter", type=int, default=10, help="Levenberg-Marquardt iterations at most (default 10)")
+    p.add_argument("--patience", type=int, default=3,
+                   help="accepted steps without a lower validation score before stopping (default 3)")
     p.add_argument("--chatter", type=float, default=0.05,
                    help="weight of the command-increment penalty (default 0.05; 0: none)")
-    p.add_argument("--horizon", type=float, default=0.5, metavar="PERIODS",
-                   help="sensitivity horizon in periods of the frame's first mode (default 0.5; 0: the whole run, "
-                        "exact but it grows without bound on long runs)")
+    p.add_argument("--horizon", type=float, default=2.0, metavar="PERIODS",
+                   help="the sensitivities restart every PERIODS periods of the frame's first mode (default 2; 0: "
+                        "never, the exact derivative of the whole run, which grows without bound on long runs)")
     p.add_argument("--fs", type=float, default=None, metavar="HZ",
                    help="controller rate (default: the networks' own rate, else 1000 Hz)")
     p.add_argument("--seed", type=int, default=0,
                    help="recorded in the card (the tuning is deterministic: the same inputs give the same weights)")
     p.add_argument("--quick", action="store_true",
-                   help="two iterations on four harmonics and one record (for tests and a first look)")
+                   help="the first pair only, two iterations on two harmonics (for tests and a first look)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no per-iteration progress lines")
     p.set_defaults(run=run)
@@ -89,9 +90,8 @@ def run(a: argparse.Namespace) -> int:
     loop = ClosedLoop(frame, plant, dt=dt)
     val = InverseValidation(frame, plant, dt=dt, **({"random_duration": 20.0} if a.quick else {}))
     g = float(calibrate(frame).g_opt_formula)
-    cases = (tuning_cases(loop.omega1, dt=dt, ratios=(0.937, 1.163), accels=(1.3,), pga=None, record_duration=15.0)
-             if a.quick else None)
-    horizon = None if a.horizon == 0 else a.horizon * 2 * math.pi / loop.omega1
+    cases = tuning_cases(loop.omega1, dt=dt, ratios=(0.937, 1.163), accels=(1.3,)) if a.quick else None
+    horizon = None if a.horizon == 0 else a.horizon
 
     def say(s: str) -> None:
         if not a.quiet:
@@ -102,7 +102,7 @@ def run(a: argparse.Namespace) -> int:
         say(f"pair {nm}:")
         ctl = NNMRC(g=g, reference_policy=load_policy(src / "reference" / nm, role="reference"),
                     inverse_policy=load_policy(src / "inverse" / nm, role="inverse"))
-        tuning = LoopTuning(loop, val, ctl, cases=cases, chatter=a.chatter, horizon=horizon,
+        tuning = LoopTuning(loop, val, ctl, cases=cases, chatter=a.chatter, harmonic_horizon=horizon,
                             max_iter=2 if a.quick else a.max_iter, patience=a.patience, say=say)
         results.append((nm, tuning, tuning.fit()))
     card = write_tuned(a.out, results, source=str(src), seed=a.seed, plant_desc=plant.to_dict(),

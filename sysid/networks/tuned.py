@@ -62,9 +62,9 @@ def write_tuned(out: str | Path, results: Sequence[tuple[str, Any, Any]], *, sou
     """
     tuning0 = results[0][1]
     cfg = tuning0.config()
-    hz = tuning0._horizon
+    hz = cfg["harmonic_horizon"]
     objective = OBJECTIVE_TEXT.format(every=cfg["every"], chatter=cfg["chatter"],
-                                      horizon="the whole run" if hz is None else f"{hz:.3g} s")
+                                      horizon="never" if hz is None else f"{hz:g} periods of the first mode")
     pairs = []
     for name, _, res in results:
         pairs.append({
@@ -81,7 +81,7 @@ def write_tuned(out: str | Path, results: Sequence[tuple[str, Any, Any]], *, sou
         })
     card = {
         "model_type": "nn_mrc_tuned", "objective": objective, "source_networks": source, "plant": plant_desc,
-        "frame": frame_desc, "fs_hz": fs_hz, "settings": {**cfg, "horizon_s": hz},
+        "frame": frame_desc, "fs_hz": fs_hz, "settings": cfg,
         "tuning_excitations": tuning0.excitation_labels(),
         "validation": {"measure": "the larger of the mean x5(NN-MRC) / x5(exact inverse F+NS) over the validation "
                                   "records and over the validation harmonics",
