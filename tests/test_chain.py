@@ -111,7 +111,9 @@ def test_main_job_on_one_voltage_record_at_3_khz(tmp_path):
     res = json.loads((out / "closed-loop" / "results.json").read_text())
     assert res["protocol"]["command_unit"] == "V"
     assert res["protocol"]["controller_rate_hz"] == pytest.approx(fs, rel=1e-6)
-    assert {"nn_mrc", "exact_inverse_fns", "passive_viscous"} <= set(res["harmonic"])
+    assert {"nn_mrc", "nn_mrc_tuned", "exact_inverse_fns", "passive_viscous"} <= set(res["harmonic"])
+    tuned = json.loads((out / "tune-loop" / "card.json").read_text())  # the tuning ran at the record's rate
+    assert tuned["fs_hz"] == pytest.approx(fs, rel=1e-6) and "other_plant" not in tuned
     inv = json.loads((out / "nn-mrc" / "inverse" / "model" / "card.json").read_text())
     assert inv["fs_hz"] == pytest.approx(fs, rel=1e-6) and inv["units"]["i"] == "V"
     assert inv["plant"]["command_unit"] == "V" and inv["loop_training"]["rounds"]

@@ -158,19 +158,29 @@ def test_tuning_takes_only_steps_that_lower_the_loss_and_keeps_the_best_validati
     assert math.isfinite(res.law_deviation["before"]) and math.isfinite(res.law_deviation["after"])
 
 
-def test_tune_loop_cli_writes_policy_folders_the_loop_reads(tmp_path):
-    from sysid.fit import main
-
-    nets = tmp_path / "nets"
+def _nets(folder: Path, plant: dict | None = None, frame: dict | None = None) -> Path:
+    """An nn-mrc-like folder holding the export pair, with a recipe card recording ``plant`` and ``frame``."""
     for role in ("inverse", "reference"):
-        d = nets / role / "model"
+        d = folder / role / "model"
         d.mkdir(parents=True)
         for f in (PAIR / role).iterdir():
             (d / f.name).write_bytes(f.read_bytes())
+    if plant is not None:
+        (folder / "card.json").write_text(json.dumps({"model_type": "nn_mrc_recipe", "plant": plant,
+                                                      "frame": frame or {"kind": "reference"}}))
+    return folder
+
+
+def test_tune_loop_cli_writes_policy_folders_the_loop_reads(tmp_path):
+    from sysid.control.plant import Plant
+    from sysid.fit import main
+
+    # the recipe card records the plant it was loop-trained for: here the one --damper gives (table1)
+    nets = _nets(tmp_path / "nets", Plant.table1().to_dict())
     out = tmp_path / "tuned"
     assert main(["tune-loop", "--networks", str(nets), "--quick", "--quiet", "--out", str(out)]) == 0
     card = json.loads((out / "card.json").read_text())
-    assert card["model_type"] == "nn_mrc_tuned" and card["tuning_excitations"]
+    assert card["model_type"] == "nn_mrc_tuned" and card["tuning_excitations"] and "other_plant" not in card
     p = card["pairs"][0]
     assert p["validation_after"] <= p["validation_before"]
     assert p["iterations"] and "loss" in p["iterations"][0]
@@ -193,3 +203,32 @@ def test_tune_loop_cli_refuses_a_folder_without_pairs(tmp_path, capsys):
     assert main(["tune-loop", "--networks", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no network pair" in err[0]
+
+
+def test_tune_loop_refuses_a_plant_the_networks_were_not_trained_for_unless_asked(tmp_path, capsys):
+    """The networks' recipe card records the plant and frame they were loop-trained for: tuning them for another
+    one (a re-identified damper, the wrong --frame) is refused with one line that names what differs and the
+    options that fix it; ``--other-plant`` tunes them on purpose and the card says for what."""
+    from sysid.control.plant import Plant
+    from sysid.fit import main
+
+    other = Plant.table1().to_dict()
+    other["parameters"] = {**other["parameters"], "gamma": 300.0}
+    other["description"] = "a re-identified damper"
+    nets = _nets(tmp_path / "nets", other)
+    assert main(["tune-loop", "--networks", str(nets), "--quick", "--quiet", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "gamma" in err[0] and "--other-plant" in err[0] and "a re-identified damper" in err[0]
+    assert not (tmp_path / "o").exists()
+    # the right plant on the wrong frame
+    nets2 = _nets(tmp_path / "nets2", Plant.table1().to_dict(), {"kind": "scaled", "scale": 2.0})
+    assert main(["tune-loop", "--networks", str(nets2), "--quick", "--quiet", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "frame is kind scaled" in err[0]
+    # on purpose: it runs and the card records the difference
+    out = tmp_path / "tuned"
+    assert main(["tune-loop", "--networks", str(nets), "--quick", "--quiet", "--other-plant", "--out",
+                 str(out)]) == 0
+    card = json.loads((out / "card.json").read_text())
+    assert "gamma" in card["other_plant"]
+    assert "another plant" in (out / "model_card.md").read_text()

@@ -229,9 +229,14 @@ def damper_stages(out: Path, quick: bool, seed: int, data_argv: list[str], files
                                       *(fit_argv or []), "--seed", s, "--quiet", "--out", str(bw)], files=files),
             Stage("nn-mrc", "fit", ["nn-mrc", *loop, "--fs", f"{fs:.10g}", *_nn_mrc(quick, seed), "--quiet",
                                     "--out", str(out / "nn-mrc")], needs=["bouc-wen"]),
+            Stage("tune-loop", "fit", ["tune-loop", "--networks", str(out / "nn-mrc"), *loop,
+                                       *(["--quick"] if quick else []), "--seed", s, "--quiet",
+                                       "--out", str(out / "tune-loop")], needs=["bouc-wen", "nn-mrc"]),
             Stage("closed-loop", "evaluate", [*(["--quick"] if quick else []), "--seed", s, *loop,
-                                              *_pairs(out / "nn-mrc", quick), "--out", str(out / "closed-loop")],
-                  needs=["bouc-wen", "nn-mrc"]),
+                                              *_pairs(out / "nn-mrc", quick),
+                                              *_pairs(out / "tune-loop", quick, "tuned-"),
+                                              "--out", str(out / "closed-loop")],
+                  needs=["bouc-wen", "nn-mrc", "tune-loop"]),
         ]
     bw_budget, tune, ref, syn = _budgets(quick, ref_stride="8")
     loop = ["--damper", str(bw), "--frame", frame]

@@ -32,8 +32,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--networks", required=True, metavar="DIR",
                    help="an nn-mrc folder (python -m sysid.fit nn-mrc): every pair in it is tuned")
     p.add_argument("--damper", default="table1", metavar="DIR|table1",
-                   help="the plant card the networks were trained for (default table1)")
+                   help="the plant card the networks were trained for (default table1); it must be the plant and "
+                        "--frame the frame the nn-mrc card records, else the command refuses (see --other-plant)")
     add_frame_option(p, "the frame the controller is for")
+    p.add_argument("--other-plant", action="store_true",
+                   help="tune for a plant or frame other than the one the networks were loop-trained for, on "
+                        "purpose (the card records both)")
     p.add_argument("--max-iter", type=int, default=10, help="Levenberg-Marquardt iterations at most (default 10)")
     p.add_argument("--patience", type=int, default=3,
                    help="accepted steps without a lower validation score before stopping (default 3)")
@@ -61,6 +65,64 @@ def _pairs(folder: Path) -> list[str]:
     return names
 
 
+def _same_number(a: Any, b: Any) -> bool:
+    try:
+        x, y = float(a), float(b)
+    except (TypeError, ValueError):
+        return a == b
+    return x == y or (math.isfinite(x) and math.isfinite(y) and abs(x - y) <= 1e-9 * max(abs(x), abs(y)))
+
+
+def plant_mismatch(trained: dict[str, Any], plant: dict[str, Any]) -> str | None:
+    """What differs between the plant a pair was loop-trained for and ``plant`` (both as
+    :meth:`sysid.control.plant.Plant.to_dict` records), in words; ``None`` when they are the same damper."""
+    if trained.get("model_class") != plant.get("model_class"):
+        return f"a {trained.get('model_class')} model, not a {plant.get('model_class')}"
+    if trained.get("command_unit") != plant.get("command_unit") or not all(
+            _same_number(u, v) for u, v in zip(trained.get("command_range", []), plant.get("command_range", []),
+                                               strict=False)):
+        return (f"command {trained.get('command_range')} {trained.get('command_unit')}, not "
+                f"{plant.get('command_range')} {plant.get('command_unit')}")
+    pa, pb = trained.get("parameters", {}), plant.get("parameters", {})
+    diff = [k for k in sorted(set(pa) | set(pb)) if not _same_number(pa.get(k), pb.get(k))]
+    return f"other parameters ({', '.join(diff)})" if diff else None
+
+
+def frame_mismatch(trained: dict[str, Any], frame: dict[str, Any]) -> str | None:
+    """What differs between the frame a pair was loop-trained on and ``frame`` (both frame descriptions)."""
+    for k in ("kind", "scale"):
+        if not _same_number(trained.get(k), frame.get(k)):
+            return f"{k} {trained.get(k)}, not {frame.get(k)}"
+    a, b = trained.get("path"), frame.get("path")
+    if a is not None and b is not None and Path(a).resolve() != Path(b).resolve():
+        return f"the file {a}, not {b}"
+    return None
+
+
+def _check_plant(src: Path, first: str, plant: Any, frame_desc: dict[str, Any], a: argparse.Namespace) -> str | None:
+    """Refuse (or, with ``--other-plant``, describe) a plant or frame other than the networks' own."""
+    from sysid._io import read_json
+    from sysid.artefacts import card_of
+
+    card = read_json(src / "card.json") if (src / "card.json").is_file() else card_of(src / "inverse" / first)
+    trained_plant, trained_frame = card.get("plant"), card.get("frame")
+    what = []
+    if isinstance(trained_plant, dict) and (m := plant_mismatch(trained_plant, plant.to_dict())):
+        what.append(f"the networks' plant ({trained_plant.get('description', trained_plant.get('source'))}) is "
+                    f"{m}")
+    if isinstance(trained_frame, dict) and (m := frame_mismatch(trained_frame, frame_desc)):
+        what.append(f"the networks' frame is {m}")
+    if not what:
+        return None
+    text = "; ".join(what)
+    if not a.other_plant:
+        src_plant = (trained_plant or {}).get("source", "?")
+        raise DataError(f"--damper {a.damper} --frame {a.frame or 'reference'}: not what {src} was loop-trained for: "
+                        f"{text}; pass --damper {src_plant} and its --frame {(trained_frame or {}).get('kind', '?')}, "
+                        "or --other-plant to tune them for this plant on purpose")
+    return text
+
+
 def run(a: argparse.Namespace) -> int:
     """Tune every pair of ``--networks`` and write the tuned folders and the card."""
     from sysid.artefacts import card_of, load_policy
@@ -85,6 +147,7 @@ def run(a: argparse.Namespace) -> int:
         names = names[:1]
     plant = load_plant(a.damper)
     frame, frame_desc = resolve_frame(a.frame, plant)
+    other = _check_plant(src, names[0], plant, frame_desc, a)
     fs = a.fs or card_of(src / "inverse" / names[0]).get("fs_hz") or 1000.0
     dt = 1.0 / float(fs)
     loop = ClosedLoop(frame, plant, dt=dt)
@@ -106,7 +169,7 @@ def run(a: argparse.Namespace) -> int:
                             max_iter=2 if a.quick else a.max_iter, patience=a.patience, say=say)
         results.append((nm, tuning, tuning.fit()))
     card = write_tuned(a.out, results, source=str(src), seed=a.seed, plant_desc=plant.to_dict(),
-                       frame_desc=frame_desc, fs_hz=float(fs))
+                       frame_desc=frame_desc, fs_hz=float(fs), other_plant=other)
     print(f"wrote {a.out}: " + "; ".join(
         f"{p['pair']} validation {p['validation_before']:.4f} -> {p['validation_after']:.4f} "
         f"(iteration {p['kept_iteration']}, {p['stop_reason']})" for p in card["pairs"]))

@@ -35,7 +35,7 @@ OBJECTIVE_TEXT = ("Levenberg-Marquardt on the closed-loop response: residuals ar
 
 def write_tuned(out: str | Path, results: Sequence[tuple[str, Any, Any]], *, source: str, seed: int,
                 plant_desc: dict[str, Any], frame_desc: dict[str, Any], fs_hz: float,
-                argv: str | None = None) -> dict[str, Any]:
+                argv: str | None = None, other_plant: str | None = None) -> dict[str, Any]:
     """Write the tuned pairs and the card (module docstring).
 
     Parameters
@@ -54,6 +54,9 @@ def write_tuned(out: str | Path, results: Sequence[tuple[str, Any, Any]], *, sou
         Controller rate [Hz].
     argv : str, optional
         The command line (default: this process's).
+    other_plant : str, optional
+        How the plant or frame differs from the one the networks were loop-trained for, when the user asked for
+        that on purpose (``tune-loop --other-plant``); recorded in the card.
 
     Returns
     -------
@@ -90,6 +93,8 @@ def write_tuned(out: str | Path, results: Sequence[tuple[str, Any, Any]], *, sou
                           for r in cfg["validation_harmonic_ratios"]]},
         "pairs": pairs, "provenance": provenance(seed, [], argv),
     }
+    if other_plant:
+        card["other_plant"] = other_plant
     with atomic_dir(out) as tmp:
         for name, _, res in results:
             ctl = res.controller
@@ -103,7 +108,9 @@ def write_tuned(out: str | Path, results: Sequence[tuple[str, Any, Any]], *, sou
                 write_card(d, ncard, f"{role.capitalize()} network of loop-tuned NN-MRC ({name})",
                            [("Network", pol.describe()), ("Tuning", objective + ".")])
         body = [
-            ("What was optimised", objective + "."),
+            ("What was optimised", objective + "."
+             + (f"\n\n**Tuned for another plant or frame than the loop training's**: {other_plant}."
+                if other_plant else "")),
             ("Tuning excitations", "\n".join(f"- {e}" for e in card["tuning_excitations"])
              + "\n\nValidation (early stopping): " + ", ".join(card["validation"]["cases"]) + "; "
              + card["validation"]["measure"] + "."),
