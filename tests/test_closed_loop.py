@@ -214,6 +214,55 @@ def test_vectorised_scenarios_equal_one_by_one(loop, cal, nets):
         assert r.stats == alone.stats
 
 
+def test_the_same_simulation_asked_twice_runs_once_and_gives_each_scenario_its_own_result(loop, cal, nets,
+                                                                                         monkeypatch):
+    """A pair that equals another (a loop-tuned pair whose tuning kept its loop-trained weights: equal weights in
+    other objects, under another name) is simulated once; each scenario still gets its own result, equal to the
+    one it gets alone, and its response only if it records one. Anything the kernel reads that differs (the
+    weights, the noise seed) is simulated."""
+    import dataclasses
+
+    from sysid.control.imperfections import Imperfections
+    from sysid.control.policy import policy_from_dict
+
+    inv, ref = nets
+    a = NNMRC(g=cal.g_opt_formula, reference_policy=ref, inverse_policy=inv)
+    same = NNMRC(g=cal.g_opt_formula, name="nn_mrc_tuned", reference_policy=policy_from_dict(ref.to_dict()),
+                 inverse_policy=policy_from_dict(inv.to_dict()))
+    d = inv.to_dict()
+    d["layers"][0][1][0] += 1e-3
+    other = NNMRC(g=cal.g_opt_formula, reference_policy=ref, inverse_policy=policy_from_dict(d))
+    h = sweep(loop.omega1, n=13)[6]
+    noisy = Imperfections(noise_x=1e-4, seed=1)
+    scs = [harmonic_scenario(a, h, n_transient=20, n_measure=3),
+           harmonic_scenario(same, h, n_transient=20, n_measure=3, record=True, label="tuned"),
+           harmonic_scenario(other, h, n_transient=20, n_measure=3),
+           harmonic_scenario(a, h, n_transient=20, n_measure=3, imperfections=noisy),
+           harmonic_scenario(same, h, n_transient=20, n_measure=3, imperfections=dataclasses.replace(noisy, seed=2))]
+    calls = []
+    run_group = ClosedLoop._run_group
+
+    def counted(self, group, *args):
+        calls.append(len(group))
+        return run_group(self, group, *args)
+
+    monkeypatch.setattr(ClosedLoop, "_run_group", counted)
+    together = loop.run(scs, threads=1)
+    assert sum(calls) == 4  # five scenarios, one of them the same simulation as another
+    monkeypatch.setattr(ClosedLoop, "_run_group", run_group)
+    for sc, r in zip(scs, together, strict=True):
+        assert r.scenario is sc
+        alone = loop.run([sc], threads=1)[0]
+        np.testing.assert_array_equal(r.peaks, alone.peaks)
+        np.testing.assert_array_equal(r.rms, alone.rms)
+        assert r.stats == alone.stats
+        assert (r.response is None) == (not sc.record)
+    assert together[0].rms[-1] == together[1].rms[-1]
+    assert together[2].rms[-1] != together[0].rms[-1] and together[3].rms[-1] != together[4].rms[-1]
+    together[1].rms[:] = 0.0  # each result owns its arrays
+    assert together[0].rms[-1] > 0
+
+
 # ---------------------------------------------------------------------- controllers
 def test_clipped_optimal_only_switches_on_when_dissipative_and_larger(loop):
     ctl = ClippedOptimal.lqr(loop.frame, r=3e-3)

@@ -232,3 +232,21 @@ def test_tune_loop_refuses_a_plant_the_networks_were_not_trained_for_unless_aske
     card = json.loads((out / "card.json").read_text())
     assert "gamma" in card["other_plant"]
     assert "another plant" in (out / "model_card.md").read_text()
+    # the tuned networks' cards record the plant and frame they were tuned for, and the evaluation checks them
+    from sysid.evaluate import main as evaluate_main
+    from sysid.evaluate._cli import _check_plants, build_parser
+
+    pair = ["--inverse", str(out / "inverse" / "model"), "--reference", str(out / "reference" / "model")]
+    assert evaluate_main([*pair, "--frame", "scaled", "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "frame is kind reference, not scaled" in err[0] and "--other-plant" in err[0]
+    card = json.loads((out / "inverse" / "model" / "card.json").read_text())
+    card["plant"] = other
+    (out / "inverse" / "model" / "card.json").write_text(json.dumps(card))
+    assert evaluate_main([*pair, "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "gamma" in err[0] and "--inverse" in err[0]
+    assert not (tmp_path / "e").exists()
+    args = build_parser().parse_args([*pair, "--other-plant", "--out", str(tmp_path / "e")])
+    recorded = _check_plants(args, Plant.table1(), {"kind": "reference"})
+    assert list(recorded) == [str(out / "inverse" / "model")] and "gamma" in recorded[str(out / "inverse" / "model")]

@@ -40,10 +40,11 @@ import numpy as np
 from sysid._errors import DataError
 from sysid.control.calibration import calibrate
 from sysid.control.excitation import Harmonic, paper_harmonic
-from sysid.control.plant import Plant
+from sysid.control.plant import Plant, plant_mismatch, same_number
 from sysid.control.structure import ShearFrame, reference_frame
 
-__all__ = ["FRAME_KEYS", "frame_from_dict", "frame_from_file", "harmonic_case", "resolve_frame", "scaled_frame"]
+__all__ = ["FRAME_KEYS", "frame_from_dict", "frame_from_file", "frame_mismatch", "harmonic_case", "loop_mismatch",
+           "resolve_frame", "scaled_frame"]
 
 #: keys of a frame file: name -> (required, what it is)
 FRAME_KEYS: dict[str, tuple[bool, str]] = {
@@ -179,6 +180,31 @@ def resolve_frame(spec: str | os.PathLike | ShearFrame | None, plant: Plant) -> 
     if str(spec) == "scaled":
         return scaled_frame(plant)
     return frame_from_file(spec), {"kind": "file", "path": str(spec), "rule": "read from a frame file"}
+
+
+def frame_mismatch(trained: dict[str, Any], frame: dict[str, Any]) -> str | None:
+    """What differs between the frame a controller was built for and ``frame`` (both descriptions of
+    :func:`resolve_frame`), in words; ``None`` when they are the same (kind, scale and file)."""
+    for k in ("kind", "scale"):
+        if not same_number(trained.get(k), frame.get(k)):
+            return f"{k} {trained.get(k)}, not {frame.get(k)}"
+    a, b = trained.get("path"), frame.get("path")
+    if a is not None and b is not None and Path(a).resolve() != Path(b).resolve():
+        return f"the file {a}, not {b}"
+    return None
+
+
+def loop_mismatch(card: dict[str, Any], plant: Plant, frame_desc: dict[str, Any]) -> str | None:
+    """How the plant and frame a controller's card records (its ``plant`` and ``frame`` fields, as ``nn-mrc`` and
+    ``tune-loop`` write them) differ from ``plant`` and ``frame_desc``, in words; ``None`` when they are the
+    same or the card records neither (networks trained offline on records)."""
+    trained_plant, trained_frame = card.get("plant"), card.get("frame")
+    what = []
+    if isinstance(trained_plant, dict) and (m := plant_mismatch(trained_plant, plant.to_dict())):
+        what.append(f"the networks' plant ({trained_plant.get('description', trained_plant.get('source'))}) is {m}")
+    if isinstance(trained_frame, dict) and (m := frame_mismatch(trained_frame, frame_desc)):
+        what.append(f"the networks' frame is {m}")
+    return "; ".join(what) or None
 
 
 def harmonic_case(frame: ShearFrame, info: dict[str, Any] | None = None) -> Harmonic:

@@ -36,7 +36,7 @@ from sysid._errors import DataError
 from sysid.control.kernel_layout import DM_CLASSIC, DM_SPENCER
 from sysid.models.bouc_wen import ClassicBoucWen, SpencerBoucWen
 
-__all__ = ["PASSIVE_ON_LEVELS", "Plant", "as_plant", "load_plant"]
+__all__ = ["PASSIVE_ON_LEVELS", "Plant", "as_plant", "load_plant", "plant_mismatch", "same_number"]
 
 #: number of passive-on tuning levels over the command range (the grid rule of :meth:`Plant.passive_on_levels`)
 PASSIVE_ON_LEVELS = 8
@@ -138,6 +138,32 @@ class Plant:
             "card_sha256": self.card_sha256,
             "description": self.describe(),
         }
+
+
+def same_number(a: Any, b: Any) -> bool:
+    """Whether two recorded values are the same: numbers equal to 1e-9 relative (a card's JSON round trip),
+    anything else equal."""
+    try:
+        x, y = float(a), float(b)
+    except (TypeError, ValueError):
+        return a == b
+    return x == y or math.isclose(x, y, rel_tol=1e-9, abs_tol=0.0)
+
+
+def plant_mismatch(trained: dict[str, Any], plant: dict[str, Any]) -> str | None:
+    """What differs between the plant a controller was built for and ``plant`` (both :meth:`Plant.to_dict`
+    records), in words; ``None`` when they are the same damper (model class, every parameter to 1e-9 relative,
+    command range and unit)."""
+    if trained.get("model_class") != plant.get("model_class"):
+        return f"a {trained.get('model_class')} model, not a {plant.get('model_class')}"
+    if trained.get("command_unit") != plant.get("command_unit") or not all(
+            same_number(u, v) for u, v in zip(trained.get("command_range", []), plant.get("command_range", []),
+                                              strict=False)):
+        return (f"command {trained.get('command_range')} {trained.get('command_unit')}, not "
+                f"{plant.get('command_range')} {plant.get('command_unit')}")
+    pa, pb = trained.get("parameters", {}), plant.get("parameters", {})
+    diff = [k for k in sorted(set(pa) | set(pb)) if not same_number(pa.get(k), pb.get(k))]
+    return f"other parameters ({', '.join(diff)})" if diff else None
 
 
 def load_plant(spec: str | os.PathLike) -> Plant:

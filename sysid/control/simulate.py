@@ -46,11 +46,17 @@ simulates many in parallel (numba ``prange`` over scenarios) and accumulates the
 (per-cycle peaks, sums of squares, damper statistics), so long sweeps need no stored time histories;
 scenarios with ``record=True`` also return their full response. A scenario may carry its own damper
 (``plant``: the frame's damper differs from the controllers' model, which stays the loop's; the mismatch
-study) and its :class:`~sysid.control.imperfections.Imperfections`.
+study) and its :class:`~sysid.control.imperfections.Imperfections`. Scenarios of one call that ask for the same
+simulation (every input the kernel reads equal: the controller's parameter row and gains, both networks' packed
+weights, the damper, the imperfections, the initial state, the excitation, duration and window; a loop-tuned pair
+whose tuning kept its loop-trained weights, under another name) are simulated once, and each gets its own copy
+of the result.
 """
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import math
 import os
 from collections.abc import Sequence
@@ -246,6 +252,18 @@ class ScenarioResult:
 
         return summarize(self)
 
+    def copy_for(self, scenario: Scenario) -> ScenarioResult:
+        """This result as the result of ``scenario``, a scenario with the same simulation (its own arrays; the
+        response only if ``scenario`` records it)."""
+        resp = None
+        if scenario.record and self.response is not None:
+            resp = ClosedLoopResponse(**{k: None if v is None else np.array(v, copy=True)
+                                         for k, v in vars(self.response).items()})
+        return ScenarioResult(scenario=scenario, peaks=self.peaks.copy(), rms=self.rms.copy(),
+                              maxabs=self.maxabs.copy(), stats=copy.deepcopy(self.stats), response=resp,
+                              n_floors=self.n_floors, command_unit=self.command_unit,
+                              channel_rms=None if self.channel_rms is None else self.channel_rms.copy())
+
 
 class ClosedLoop:
     """A frame, an MR damper (the plant) and the controller timing: simulates :class:`Scenario` batches.
@@ -324,11 +342,17 @@ class ClosedLoop:
         scenarios = list(scenarios)
         if not scenarios:
             return []
-        # one kernel call per compatible set of networks (controllers without a network join any group)
-        groups: list[dict] = []
         for idx, sc in enumerate(scenarios):
             if not isinstance(sc, Scenario):
                 raise DataError(f"scenario {idx} is a {type(sc).__name__}; build it with harmonic_scenario()")
+        # the same simulation asked twice (a loop-tuned pair whose tuning kept its loop-trained weights, say) runs
+        # once: every input the kernel reads is in the key
+        rep = self._representatives(scenarios)
+        # one kernel call per compatible set of networks (controllers without a network join any group)
+        groups: list[dict] = []
+        for idx, sc in enumerate(scenarios):
+            if rep[idx] != idx:
+                continue
             ci, cr = sc.controller.inverse, sc.controller.reference
             for g in groups:
                 if (ci is None or g["inv"] is None or g["inv"] is ci) and (cr is None or g["ref"] is None
@@ -353,7 +377,56 @@ class ClosedLoop:
         finally:
             nb.set_num_threads(old)
             nb.set_parallel_chunksize(old_chunk)
+        for idx, r in enumerate(rep):
+            if r != idx:
+                out[idx] = out[r].copy_for(scenarios[idx])  # type: ignore[union-attr]
         return out  # type: ignore[return-value]
+
+    def _representatives(self, scenarios: list[Scenario]) -> list[int]:
+        """For each scenario the index of the one simulated for it: the first with the same kernel inputs
+        (controller parameter row and gains, both networks' packed weights, damper, imperfections, initial
+        state, excitation, duration and window), preferring one that records its response."""
+        n, dt, rng = self.frame.n, self.dt, self.plant.command_range
+        memo: dict[int, bytes] = {}
+
+        def digest(obj: object, make) -> bytes:
+            if id(obj) not in memo:
+                h = hashlib.sha256()
+                for a in make():
+                    h.update(np.ascontiguousarray(a).tobytes())
+                memo[id(obj)] = h.digest()
+            return memo[id(obj)]
+
+        def net(pol: MLPPolicy | None, channel: int) -> bytes:
+            if pol is None:
+                return b""
+            return digest(pol, lambda: [np.asarray(a) for a in self._pack_policy(pol, channel).astuple()])
+
+        def excitation(ex: Excitation) -> object:
+            if isinstance(ex, Harmonic):
+                return ("harmonic", ex.amplitude, ex.omega, ex.phase)
+            if isinstance(ex, SampledExcitation):
+                return ("sampled", ex.dt, digest(ex, lambda: [np.asarray(ex.ag, dtype=float)]))
+            return ("object", id(ex))
+
+        groups: dict[tuple, list[int]] = {}
+        rep = list(range(len(scenarios)))
+        for idx, sc in enumerate(scenarios):
+            c, imp = sc.controller, sc.imperfections
+            if imp is not None and not isinstance(imp, Imperfections):
+                continue  # refused with its message by the kernel call
+            key = (type(c), c.param_row(self.omega1, rng).tobytes(), np.asarray(c.kernel_gain(n, dt)).tobytes(),
+                   net(c.inverse, KL.CH_SELF_INV), net(c.reference, KL.CH_SELF_REF),
+                   None if sc.plant is None else (type(sc.plant), sc.plant.to_vector().tobytes()),
+                   None if imp is None else (imp.row().tobytes(), imp.noise_row(n).tobytes()),
+                   None if sc.initial is None else np.asarray(sc.initial, dtype=float).tobytes(),
+                   excitation(sc.excitation), float(sc.duration), tuple(map(float, sc.window)), float(sc.period))
+            groups.setdefault(key, []).append(idx)
+        for same in groups.values():
+            j = next((k for k in same if scenarios[k].record), same[0])
+            for k in same:
+                rep[k] = j
+        return rep
 
     def simulate(self, controller: Controller, excitation: Excitation, *, duration: float | None = None,
                  n_transient: int = 40, n_measure: int = 20, t_transient: float = 5.0) -> ScenarioResult:

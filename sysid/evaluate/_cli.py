@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import shlex
 import time
+from pathlib import Path
+from typing import Any
 
 from sysid._cli import add_frame_option, run_main
 
@@ -32,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the plant: a joint Bouc-Wen fit (python -m sysid.fit bouc-wen; classic or Spencer) whose "
                          "command range sets every current level, or table1 (the paper's damper, 0-2 A; default)")
     add_frame_option(ap, "the frame")
+    ap.add_argument("--other-plant", action="store_true",
+                    help="evaluate networks loop-trained (or tuned) for another plant or frame than --damper and "
+                         "--frame, on purpose (refused otherwise; results.json records the difference)")
     ap.add_argument("--out", default="reports/closed-loop", metavar="DIR", help="output folder")
     ap.add_argument("--quick", action="store_true", help="shorter protocol (13 sweep points, fewer cycles)")
     ap.add_argument("--seed", type=int, default=None,
@@ -90,11 +95,38 @@ def _command(args: argparse.Namespace, seed: int) -> str:
             parts += [flag, f"{v:g}"]
     if args.no_stress:
         parts.append("--no-stress")
+    if args.other_plant:
+        parts.append("--other-plant")
     parts += ["--inverse", *(args.inverse or []), "--reference", *(args.reference or [])]
     if args.tuned_inverse or args.tuned_reference:
         parts += ["--tuned-inverse", *args.tuned_inverse, "--tuned-reference", *args.tuned_reference]
     parts += ["--out", args.out]
     return " ".join(shlex.quote(p) if i else p for i, p in enumerate(parts))
+
+
+def _check_plants(args: argparse.Namespace, plant: Any, frame_desc: dict[str, Any]) -> dict[str, str]:
+    """The network folders whose cards record another plant or frame than this run's (refused without
+    ``--other-plant``; with it, what differs for each, as results.json records it)."""
+    from sysid._errors import SysidError
+    from sysid.control.frames import loop_mismatch
+    from sysid.formats import card_of
+
+    other = {}
+    for opt, dirs in (("--inverse", args.inverse), ("--reference", args.reference),
+                      ("--tuned-inverse", args.tuned_inverse), ("--tuned-reference", args.tuned_reference)):
+        for d in dirs or []:
+            card = card_of(d) if Path(d).is_dir() else {}
+            text = loop_mismatch(card, plant, frame_desc)
+            if text is None:
+                continue
+            if not args.other_plant:
+                raise SysidError(
+                    f"{opt} {d}: built for another loop than --damper {args.damper} --frame {args.frame}: {text}; "
+                    f"pass --damper {(card.get('plant') or {}).get('source', '?')} and its --frame "
+                    f"{(card.get('frame') or {}).get('kind', '?')}, or --other-plant to evaluate it on this plant "
+                    "on purpose")
+            other[d] = text
+    return other
 
 
 def _ground_motions(args: argparse.Namespace) -> list:
@@ -130,7 +162,8 @@ def _run(args: argparse.Namespace) -> int:
                          f"--tuned-reference folders: give one loop-tuned reference network per loop-tuned inverse "
                          f"network, paired in order")
     plant = load_plant(args.damper)
-    resolve_frame(args.frame, plant)  # refuse a bad --damper or --frame before loading the networks
+    _, frame_desc = resolve_frame(args.frame, plant)  # refuse a bad --damper or --frame before the networks
+    other = _check_plants(args, plant, frame_desc)
     card = resolve_plant_card(plant, args.plant_card, out=args.out)
     if args.robustness:
         plant_covariance(plant, card)  # and a missing covariance
@@ -141,6 +174,8 @@ def _run(args: argparse.Namespace) -> int:
                               ground_motions=gms, tuned_pairs=tuned, log=print)
     res["meta"]["timings_s"]["total_s"] = time.perf_counter() - t0
     res["meta"]["command"] = _command(args, cfg.seed)
+    if other:
+        res["meta"]["other_plant"] = other
     res = write_report(res, responses, args.out)
     H = res["harmonic"]
     print("harmonic x5 [mm]: " + ", ".join(f"{k} {1e3 * v['x5']:.2f}" for k, v in H.items()))

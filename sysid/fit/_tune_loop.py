@@ -65,56 +65,17 @@ def _pairs(folder: Path) -> list[str]:
     return names
 
 
-def _same_number(a: Any, b: Any) -> bool:
-    try:
-        x, y = float(a), float(b)
-    except (TypeError, ValueError):
-        return a == b
-    return x == y or (math.isfinite(x) and math.isfinite(y) and abs(x - y) <= 1e-9 * max(abs(x), abs(y)))
-
-
-def plant_mismatch(trained: dict[str, Any], plant: dict[str, Any]) -> str | None:
-    """What differs between the plant a pair was loop-trained for and ``plant`` (both as
-    :meth:`sysid.control.plant.Plant.to_dict` records), in words; ``None`` when they are the same damper."""
-    if trained.get("model_class") != plant.get("model_class"):
-        return f"a {trained.get('model_class')} model, not a {plant.get('model_class')}"
-    if trained.get("command_unit") != plant.get("command_unit") or not all(
-            _same_number(u, v) for u, v in zip(trained.get("command_range", []), plant.get("command_range", []),
-                                               strict=False)):
-        return (f"command {trained.get('command_range')} {trained.get('command_unit')}, not "
-                f"{plant.get('command_range')} {plant.get('command_unit')}")
-    pa, pb = trained.get("parameters", {}), plant.get("parameters", {})
-    diff = [k for k in sorted(set(pa) | set(pb)) if not _same_number(pa.get(k), pb.get(k))]
-    return f"other parameters ({', '.join(diff)})" if diff else None
-
-
-def frame_mismatch(trained: dict[str, Any], frame: dict[str, Any]) -> str | None:
-    """What differs between the frame a pair was loop-trained on and ``frame`` (both frame descriptions)."""
-    for k in ("kind", "scale"):
-        if not _same_number(trained.get(k), frame.get(k)):
-            return f"{k} {trained.get(k)}, not {frame.get(k)}"
-    a, b = trained.get("path"), frame.get("path")
-    if a is not None and b is not None and Path(a).resolve() != Path(b).resolve():
-        return f"the file {a}, not {b}"
-    return None
-
-
 def _check_plant(src: Path, first: str, plant: Any, frame_desc: dict[str, Any], a: argparse.Namespace) -> str | None:
     """Refuse (or, with ``--other-plant``, describe) a plant or frame other than the networks' own."""
     from sysid._io import read_json
     from sysid.artefacts import card_of
+    from sysid.control.frames import loop_mismatch
 
     card = read_json(src / "card.json") if (src / "card.json").is_file() else card_of(src / "inverse" / first)
-    trained_plant, trained_frame = card.get("plant"), card.get("frame")
-    what = []
-    if isinstance(trained_plant, dict) and (m := plant_mismatch(trained_plant, plant.to_dict())):
-        what.append(f"the networks' plant ({trained_plant.get('description', trained_plant.get('source'))}) is "
-                    f"{m}")
-    if isinstance(trained_frame, dict) and (m := frame_mismatch(trained_frame, frame_desc)):
-        what.append(f"the networks' frame is {m}")
-    if not what:
+    text = loop_mismatch(card, plant, frame_desc)
+    if text is None:
         return None
-    text = "; ".join(what)
+    trained_plant, trained_frame = card.get("plant"), card.get("frame")
     if not a.other_plant:
         src_plant = (trained_plant or {}).get("source", "?")
         raise DataError(f"--damper {a.damper} --frame {a.frame or 'reference'}: not what {src} was loop-trained for: "

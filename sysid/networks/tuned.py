@@ -103,8 +103,8 @@ def write_tuned(out: str | Path, results: Sequence[tuple[str, Any, Any]], *, sou
                 d.mkdir(parents=True, exist_ok=True)
                 pol.save(d)
                 ncard = {"model_type": "policy", "role": role, "fs_hz": fs_hz, "tuned_from": f"{source}/{role}/{name}",
-                         "objective": objective, "kept_iteration": res.kept_iteration,
-                         "provenance": provenance(seed, [], argv)}
+                         "objective": objective, "kept_iteration": res.kept_iteration, "plant": plant_desc,
+                         "frame": frame_desc, "provenance": provenance(seed, [], argv)}
                 write_card(d, ncard, f"{role.capitalize()} network of loop-tuned NN-MRC ({name})",
                            [("Network", pol.describe()), ("Tuning", objective + ".")])
         body = [
