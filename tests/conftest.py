@@ -1,3 +1,4 @@
+import contextlib
 import glob
 import os
 import shutil
@@ -10,6 +11,27 @@ import pytest
 
 os.environ.setdefault("OMP_NUM_THREADS", "2")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+#: the evaluation protocol of the tests that run a whole chain (the quick main job, the own-damper chain): six
+#: of the quick sweep's frequencies, one passive-on level and one clipped-optimal weight, 10 s random records,
+#: the shortest transient the protocol allows (20 cycles). Those tests check that every stage runs and hands the
+#: next what it needs, and that the report judges what it states; the protocol's own numbers are checked in
+#: test_evaluate.py and test_closed_loop.py. The user's quick job (README) keeps the quick protocol: CI runs it
+#: from a fresh clone (.ci/fresh-machine-check).
+SHORT_PROTOCOL = dict(quick=True, sweep_ratios=(0.8, 0.95, 1.0, 1.05, 1.2, 1.4), n_transient=20, n_measure=3,
+                      n_transient_mr_const=20, currents=(1.0,), clip_r=(3e-3,), random_duration=10.0,
+                      random_transient=2.0, intensity_levels=(0.15, 0.6), earthquake_pgas=(0.6,), n_stress_records=1,
+                      intensity_duration=10.0, earthquake_duration=8.0)
+
+
+@contextlib.contextmanager
+def short_protocol():
+    """Within the block, ``python -m sysid.evaluate`` (also as a pipeline stage) runs :data:`SHORT_PROTOCOL`."""
+    from sysid.evaluate import EvalConfig
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(EvalConfig, "make", classmethod(lambda cls, quick=False, **kw: cls(**{**SHORT_PROTOCOL, **kw})))
+        yield
 
 
 def pytest_collection_modifyitems(config, items):
@@ -77,10 +99,12 @@ def postgres_url():
 
 @pytest.fixture(scope="session")
 def quick_reports(tmp_path_factory):
-    """The main job run once with ``--quick`` into a temporary reports folder (shared by tests)."""
+    """The main job run once with ``--quick`` into a temporary reports folder (shared by tests), its evaluations
+    on :data:`SHORT_PROTOCOL`."""
     from sysid.fit import main
 
     out = tmp_path_factory.mktemp("quick") / "reports"
-    rc = main(["pipeline", "--quick", "--out", str(out)])
+    with short_protocol():
+        rc = main(["pipeline", "--quick", "--out", str(out)])
     assert rc == 0
     return out

@@ -16,6 +16,7 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import short_protocol
 
 from sysid.control.calibration import calibrate
 from sysid.control.controllers import ConstantCurrent, ExactInverseFNS
@@ -91,7 +92,7 @@ def test_main_job_on_one_voltage_record_at_3_khz(tmp_path):
     V, random displacement, time stamps printed with 5 significant digits at 3004.8 Hz (given with
     --sample-rate), command dips below zero (clipped), a noisy measured velocity (the velocity-noise correction
     is on by default), a classic damper; every stage runs, the loop runs at the record's rate, and every card
-    says V."""
+    says V. The evaluation stage runs the tests' short protocol (conftest.SHORT_PROTOCOL)."""
     fs = 3004.8
     truth = ClassicBoucWen(**CLASSIC)
     (r,) = synthetic_records(truth, (0.0, 2.0), fs=fs, stroke=8e-3, velocity=0.08, n_records=1, duration=5.0,
@@ -104,9 +105,10 @@ def test_main_job_on_one_voltage_record_at_3_khz(tmp_path):
                   "vel_cm_s": 100 * (r.v + 2e-4 * rng.standard_normal(r.n)),
                   "force": r.f + 0.05 * rng.standard_normal(r.n), "volt": volt}).to_csv(path, index=False)
     out = tmp_path / "run"
-    rc = fit_main(["pipeline", "--data", str(path), "--columns", "t=time,x=disp_cm,v=vel_cm_s,f=force,i=volt",
-                   "--units", "x=cm,v=cm/s,i=V", "--clip", "i=0:", "--sample-rate", str(fs), "--model", "classic",
-                   "--quick", "--out", str(out)])
+    with short_protocol():
+        rc = fit_main(["pipeline", "--data", str(path), "--columns", "t=time,x=disp_cm,v=vel_cm_s,f=force,i=volt",
+                       "--units", "x=cm,v=cm/s,i=V", "--clip", "i=0:", "--sample-rate", str(fs), "--model",
+                       "classic", "--quick", "--out", str(out)])
     assert rc == 0
     res = json.loads((out / "closed-loop" / "results.json").read_text())
     assert res["protocol"]["command_unit"] == "V"
