@@ -620,3 +620,29 @@ def test_bare_frame_matches_its_transfer_function(loop, ratio):
     assert m["x5"] == pytest.approx(abs(X[-1]), rel=5e-3)
     assert m["a5"] == pytest.approx(abs(a - om**2 * X[-1]), rel=5e-3)
     assert m["damper"]["force_max"] == 0.0
+
+
+@pytest.mark.parametrize("ratio", [0.8, 1.0, 1.4])
+def test_bare_frame_started_on_its_periodic_orbit_has_no_start_up(loop, ratio):
+    """``ClosedLoop.periodic_state`` puts the bare frame on its periodic orbit: from its first cycle on, every
+    cycle peak of every floor is the steady one, which the run from rest reaches only after hundreds of cycles
+    (the first mode has 0.5% damping). Truth: the run from rest after ``bare_frame_transient`` cycles (start-up
+    left at most 1e-3 by construction) and the transfer function. Tolerances: cycle peaks flat to 5e-5 (measured
+    at most 1e-5 over 0.8-1.4 f1: the integrator's orbit is not exactly the continuous one), the from-rest run
+    within its 1e-3 start-up, the transfer function within 5e-3 (as above)."""
+    from sysid.evaluate.families import bare_frame_transient
+
+    fr = loop.frame
+    h = Harmonic(0.5, ratio * loop.omega1, phase=0.3)
+    s0 = loop.periodic_state(h)
+    on, rest = loop.run([harmonic_scenario(NoDamper(), h, n_transient=0, n_measure=20, initial=s0),
+                         harmonic_scenario(NoDamper(), h, n_transient=bare_frame_transient(fr), n_measure=5)])
+    pk = on.peaks[: fr.n]
+    assert pk.max(axis=1) / pk.min(axis=1) - 1 == pytest.approx(0, abs=5e-5)
+    assert on.metrics()["x5"] == pytest.approx(rest.metrics()["x5"], rel=1e-3)
+    X = np.linalg.solve(fr.K() - h.omega**2 * fr.M() + 1j * h.omega * fr.C(), -fr.M() @ np.ones(fr.n) * h.amplitude)
+    assert on.metrics()["x5"] == pytest.approx(abs(X[-1]), rel=5e-3)
+    # the returned state is the orbit at t = 0: x(0) = Im(X exp(i phase))
+    assert s0[: fr.n] == pytest.approx((X * np.exp(1j * h.phase)).imag, rel=1e-9, abs=1e-15)
+    with pytest.raises(DataError, match="Harmonic"):
+        loop.periodic_state(kanai_tajimi(10.0, loop.dt, seed=1))

@@ -353,7 +353,7 @@ def test_cli_runs_a_users_ground_motion_and_refuses_a_malformed_one(nets, tmp_pa
 def test_the_uncontrolled_frame_is_a_row_of_every_table_and_never_a_passive_candidate(report):
     """The bare frame is the first row of the harmonic, sweep, random and acceleration tables, with no damper
     force; it never stands as the best passive damper. Truth: its harmonic x5 and a5 are the steady amplitudes of
-    its transfer function (tolerance 0.5%: the transient chosen leaves at most 0.1% start-up)."""
+    its transfer function (tolerance 0.5%: it starts on its periodic orbit, no start-up left)."""
     res, out = report
     for group in ("harmonic", "sweep", "random"):
         assert next(iter(res[group])) == "uncontrolled"
@@ -361,7 +361,7 @@ def test_the_uncontrolled_frame_is_a_row_of_every_table_and_never_a_passive_cand
     assert h["damper"]["force_max"] == 0.0 and res["random"]["uncontrolled"]["damper"]["force_max"] == 0.0
     assert res["random_best_passive"]["controller"] != "uncontrolled"
     p = res["protocol"]["harmonic"]
-    assert p["n_transient_bare_frame"] >= 300  # 0.5% damping of the first mode
+    assert p["bare_frame_start"] == "periodic orbit"  # 0.5% damping of the first mode: no start from rest
     fr = reference_frame()
     a, om = p["accel_amplitude_m_s2"], p["omega_rad_s"]
     X = np.linalg.solve(fr.K() - om**2 * fr.M() + 1j * om * fr.C(), -fr.M() @ np.ones(fr.n) * a)
@@ -374,18 +374,25 @@ def test_the_uncontrolled_frame_is_a_row_of_every_table_and_never_a_passive_cand
         assert "force" in section.split("\n|---", 1)[0].split("\n| controller", 1)[1], title  # a peak-force column
 
 
-def test_only_the_bare_frame_gets_the_long_transient(nets):
-    """The bare frame's transient follows its own damping; every damper keeps the protocol's (the constant
-    current has no law either, yet it is a damper: 80 cycles, not 300)."""
+def test_only_the_bare_frame_starts_on_its_periodic_orbit(nets):
+    """The bare frame's harmonic runs start on its periodic orbit (with only the frame's own damping a start from
+    rest needs hundreds of cycles); every damper starts from rest with the protocol's transient (the constant
+    current has no law either, yet it is a damper: its longer transient, from rest)."""
     from sysid.control import Plant
     from sysid.control.calibration import calibrate
-    from sysid.evaluate.families import bare_frame_transient, build_families
-    from sysid.evaluate.protocol import passive_on_grid
+    from sysid.control.excitation import Harmonic
+    from sysid.control.simulate import ClosedLoop
+    from sysid.evaluate.families import build_families
+    from sysid.evaluate.protocol import harmonic_start, passive_on_grid
 
     cfg = EvalConfig(**TINY)
     fr, plant = reference_frame(), Plant.table1()
     fam, diag, _ = build_families(calibrate(fr), fr, plant, [nets], cfg, passive_on_grid(plant, cfg))
-    assert fam["uncontrolled"].n_transient == bare_frame_transient(fr) > 300
+    assert [k for k, f in {**fam, **diag}.items() if f.periodic_start] == ["uncontrolled"]
+    assert fam["uncontrolled"].n_transient == cfg.n_transient
     assert fam["passive_on"].n_transient == fam["passive_off"].n_transient == cfg.n_transient_mr_const
     assert all(f.n_transient == cfg.n_transient for k, f in {**fam, **diag}.items()
-               if k not in ("uncontrolled", "passive_on", "passive_off"))
+               if k not in ("passive_on", "passive_off"))
+    cl, h = ClosedLoop(fr, plant), Harmonic(0.5, 6.0)
+    assert harmonic_start(cl, fam["uncontrolled"], h) == pytest.approx(cl.periodic_state(h))
+    assert harmonic_start(cl, fam["passive_on"], h) is None

@@ -43,8 +43,8 @@ from sysid.control.excitation import Harmonic, paper_harmonic
 from sysid.control.plant import Plant, plant_mismatch, same_number
 from sysid.control.structure import ShearFrame, reference_frame
 
-__all__ = ["FRAME_KEYS", "frame_from_dict", "frame_from_file", "frame_mismatch", "harmonic_case", "loop_mismatch",
-           "resolve_frame", "scaled_frame"]
+__all__ = ["FRAME_KEYS", "frame_from_dict", "frame_from_file", "frame_mismatch", "harmonic_case", "loop_hint",
+           "loop_mismatch", "resolve_frame", "scaled_frame"]
 
 #: keys of a frame file: name -> (required, what it is)
 FRAME_KEYS: dict[str, tuple[bool, str]] = {
@@ -205,6 +205,13 @@ def loop_mismatch(card: dict[str, Any], plant: Plant, frame_desc: dict[str, Any]
     if isinstance(trained_frame, dict) and (m := frame_mismatch(trained_frame, frame_desc)):
         what.append(f"the networks' frame is {m}")
     return "; ".join(what) or None
+
+
+def loop_hint(card: dict[str, Any]) -> str:
+    """The options that give the loop a controller's card was built for: ``--damper SOURCE and its --frame KIND``
+    (``?`` where the card does not say)."""
+    return (f"--damper {(card.get('plant') or {}).get('source', '?')} and its --frame "
+            f"{(card.get('frame') or {}).get('kind', '?')}")
 
 
 def harmonic_case(frame: ShearFrame, info: dict[str, Any] | None = None) -> Harmonic:

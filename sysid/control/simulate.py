@@ -132,8 +132,10 @@ class Scenario:
 def harmonic_scenario(controller: Controller, excitation: Harmonic, *, n_transient: int = 40,
                       n_measure: int = 20, record: bool = False, label: str = "",
                       plant: ClassicBoucWen | SpencerBoucWen | None = None,
-                      imperfections: Imperfections | None = None) -> Scenario:
-    """Steady-state harmonic scenario: ``n_transient`` cycles from rest, then ``n_measure`` measured cycles.
+                      imperfections: Imperfections | None = None,
+                      initial: np.ndarray | None = None) -> Scenario:
+    """Steady-state harmonic scenario: ``n_transient`` cycles from rest (or from ``initial``), then ``n_measure``
+    measured cycles.
 
     Parameters
     ----------
@@ -145,8 +147,8 @@ def harmonic_scenario(controller: Controller, excitation: Harmonic, *, n_transie
         Measured cycles.
     record : bool
     label : str
-    plant, imperfections
-        See :class:`Scenario`.
+    plant, imperfections, initial
+        See :class:`Scenario` (:meth:`ClosedLoop.periodic_state` gives the bare frame's periodic orbit).
     """
     if not isinstance(excitation, Harmonic):
         raise DataError(f"harmonic_scenario needs a Harmonic excitation, got {type(excitation).__name__}")
@@ -155,7 +157,7 @@ def harmonic_scenario(controller: Controller, excitation: Harmonic, *, n_transie
     T = excitation.period
     t1 = (n_transient + n_measure) * T
     return Scenario(controller, excitation, t1, (n_transient * T, t1), T, record, label or excitation.name,
-                    plant=plant, imperfections=imperfections)
+                    initial=initial, plant=plant, imperfections=imperfections)
 
 
 def random_scenario(controller: Controller, excitation: SampledExcitation, *, t_transient: float = 5.0,
@@ -449,6 +451,29 @@ class ClosedLoop:
             if duration is not None:
                 sc = Scenario(controller, excitation, float(duration), (t_transient, float(duration)), 0.0, True)
         return self.run([sc])[0]
+
+    def periodic_state(self, excitation: Harmonic) -> np.ndarray:
+        """The bare frame's state at ``t = 0`` on its periodic orbit under ``excitation`` (no damper force).
+
+        With ``ag = a sin(omega t + phase)`` and the frame's ``s' = A s + B_g ag``, the steady response is
+        ``s(t) = Im(S exp(i omega t))`` with ``(i omega I - A) S = B_g a exp(i phase)``; the returned
+        ``Im(S)`` [m, m/s], as :class:`Scenario` ``initial``, starts the frame without a start-up transient
+        (what is left is the integrator's error, of order ``(omega h)^4`` relative).
+
+        Parameters
+        ----------
+        excitation : Harmonic
+
+        Returns
+        -------
+        numpy.ndarray, shape (2n,)
+            Relative floor displacements and velocities ``[x, xdot]`` [m, m/s].
+        """
+        if not isinstance(excitation, Harmonic):
+            raise DataError(f"periodic_state needs a Harmonic excitation, got {type(excitation).__name__}")
+        a = float(excitation.amplitude) * np.exp(1j * float(excitation.phase))
+        m = 1j * float(excitation.omega) * np.eye(self._A.shape[0]) - self._A
+        return np.linalg.solve(m, self._Bg * a).imag.copy()
 
     # ------------------------------------------------------------------ internals
     def _pack_policy(self, pol: MLPPolicy | None, self_channel: int) -> PackedPolicy:

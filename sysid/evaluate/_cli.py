@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import shlex
 import time
-from pathlib import Path
 from typing import Any
 
 from sysid._cli import add_frame_option, run_main
@@ -108,23 +107,21 @@ def _check_plants(args: argparse.Namespace, plant: Any, frame_desc: dict[str, An
     """The network folders whose cards record another plant or frame than this run's (refused without
     ``--other-plant``; with it, what differs for each, as results.json records it)."""
     from sysid._errors import SysidError
-    from sysid.control.frames import loop_mismatch
+    from sysid.control.frames import loop_hint, loop_mismatch
     from sysid.formats import card_of
 
     other = {}
     for opt, dirs in (("--inverse", args.inverse), ("--reference", args.reference),
                       ("--tuned-inverse", args.tuned_inverse), ("--tuned-reference", args.tuned_reference)):
         for d in dirs or []:
-            card = card_of(d) if Path(d).is_dir() else {}
+            card = card_of(d)
             text = loop_mismatch(card, plant, frame_desc)
             if text is None:
                 continue
             if not args.other_plant:
                 raise SysidError(
                     f"{opt} {d}: built for another loop than --damper {args.damper} --frame {args.frame}: {text}; "
-                    f"pass --damper {(card.get('plant') or {}).get('source', '?')} and its --frame "
-                    f"{(card.get('frame') or {}).get('kind', '?')}, or --other-plant to evaluate it on this plant "
-                    "on purpose")
+                    f"pass {loop_hint(card)}, or --other-plant to evaluate it on this plant on purpose")
             other[d] = text
     return other
 

@@ -676,8 +676,8 @@ def _readme(res: dict, figs: list[str]) -> str:
         f"{p['harmonic']['omega_rad_s']:g} rad/s ({p['harmonic']['frequency_ratio']:.3f} f1, "
         f"{p['harmonic']['accel_amplitude_m_s2']:.3f} m/s^2); {p['harmonic']['n_transient']} transient cycles "
         f"({p['harmonic']['n_transient_mr_const']} for the constant-current MR cases"
-        + (f", {p['harmonic']['n_transient_bare_frame']} for the uncontrolled frame, whose first mode has only "
-           "the frame's own damping" if p["harmonic"].get("n_transient_bare_frame") else "") + "), then "
+        + ("; the uncontrolled frame, whose first mode has only the frame's own damping, starts on its periodic "
+           "orbit, from its transfer function" if p["harmonic"].get("bare_frame_start") else "") + "), then "
         f"{p['harmonic']['n_measure']} measured cycles: J = sqrt(mean_k p_k^2), p_k the cycle peak.",
         f"- Sweep: {len(p['sweep']['ratios'])} frequencies over {p['sweep']['ratios'][0]:.2f}-"
         f"{p['sweep']['ratios'][-1]:.2f} f1 at the constant base-acceleration amplitude "

@@ -33,7 +33,8 @@ class Family:
 
     ``key`` is the entry's key, or ``{key}_pair{k}`` for the entry evaluated with the k-th network pair (``pair``,
     from 1; of the loop-tuned pairs for a ``tuned`` entry); ``record`` keeps the harmonic responses (never for the
-    extra pairs); ``info`` holds the entry's extra fields.
+    extra pairs); ``info`` holds the entry's extra fields; ``periodic_start``: its harmonic runs start on the bare
+    frame's periodic orbit (:meth:`~sysid.control.simulate.ClosedLoop.periodic_state`), not from rest.
     """
 
     key: str
@@ -44,6 +45,7 @@ class Family:
     headline: str | None = None  # chosen after the cases have run
     info: dict = field(default_factory=dict)
     pair: int = 1
+    periodic_start: bool = False
 
     @property
     def rule(self) -> Headline:
@@ -59,9 +61,10 @@ _HIGHEST_RATIO = 1.4
 
 
 def bare_frame_transient(frame: ShearFrame) -> int:
-    """Transient cycles [-] after which the bare frame's start-up has decayed to :data:`BARE_FRAME_STARTUP` of
-    its steady response at every protocol frequency: its first mode decays as ``exp(-zeta1 omega1 t)``, so
-    ``n = ln(1 / startup) / (2 pi zeta1) x omega / omega1`` (about 310 cycles at 0.5% damping and 1.4 f1)."""
+    """Transient cycles [-] after which the bare frame's start-up *from rest* has decayed to
+    :data:`BARE_FRAME_STARTUP` of its steady response at every protocol frequency: its first mode decays as
+    ``exp(-zeta1 omega1 t)``, so ``n = ln(1 / startup) / (2 pi zeta1) x omega / omega1`` (about 310 cycles at 0.5%
+    damping and 1.4 f1). The evaluation needs none of them: it starts the bare frame on its periodic orbit."""
     zeta1 = float(frame.modal().damping_ratios[0])
     return int(math.ceil(math.log(1.0 / BARE_FRAME_STARTUP) / (2.0 * math.pi * zeta1) * _HIGHEST_RATIO))
 
@@ -73,9 +76,10 @@ def _family(key: str, e: ControllerEntry, ctx: VariantContext, cfg: EvalConfig, 
         return None
     # the constant-current MR cases are lightly damped near their locked resonance: a longer transient
     nt = cfg.n_transient_mr_const if e.cls.realisation == REAL_MR_CONST else cfg.n_transient
-    if e.cls is NoDamper:  # the bare frame only (a constant current has no law either, but a damper)
-        nt = max(nt, bare_frame_transient(ctx.frame))
-    return Family(key, e, variants, nt, record, info=e.info(ctx) if e.info is not None else {}, pair=pair)
+    # the bare frame (linear, with only the frame's own damping: hundreds of cycles to forget a start from rest)
+    # starts on its periodic orbit; a constant current has no law either, but a damper: it starts from rest
+    return Family(key, e, variants, nt, record, info=e.info(ctx) if e.info is not None else {}, pair=pair,
+                  periodic_start=e.cls is NoDamper)
 
 
 def build_families(cal: Calibration, frame: ShearFrame, plant: Plant, pairs: Sequence[tuple[MLPPolicy, MLPPolicy]],

@@ -325,6 +325,12 @@ def pairs_dt(pairs: Sequence[tuple[MLPPolicy, MLPPolicy]]) -> float:
 Log = Callable[[str], None]
 
 
+def harmonic_start(cl: ClosedLoop, f: Family, exc: Harmonic) -> np.ndarray | None:
+    """The initial state of family ``f``'s harmonic runs: the bare frame's periodic orbit where the family asks
+    for it (:attr:`Family.periodic_start`), else rest (``None``)."""
+    return cl.periodic_state(exc) if f.periodic_start else None
+
+
 def run_harmonic(cl: ClosedLoop, families: dict[str, Family], exc: Harmonic, cfg: EvalConfig,
                  timings: dict[str, float], say: Log) -> dict[tuple[str, str], ScenarioResult]:
     """The harmonic case for every variant: ``(family, variant) -> result`` (responses kept where recorded)."""
@@ -333,7 +339,7 @@ def run_harmonic(cl: ClosedLoop, families: dict[str, Family], exc: Harmonic, cfg
     for fk, f in families.items():
         for vk, c in f.variants.items():
             scs.append(harmonic_scenario(c, exc, n_transient=max(f.n_transient, 20), n_measure=cfg.n_measure,
-                                         record=f.record))
+                                         record=f.record, initial=harmonic_start(cl, f, exc)))
             keys.append((fk, vk))
     res = cl.run(scs, threads=cfg.threads)
     harm = dict(zip(keys, res, strict=True))
@@ -353,7 +359,8 @@ def run_sweep(cl: ClosedLoop, families: dict[str, Family], cfg: EvalConfig, timi
     for fk, f in families.items():
         for vk, c in f.variants.items():
             for j, e in enumerate(exs):
-                scs.append(harmonic_scenario(c, e, n_transient=max(f.n_transient, 20), n_measure=cfg.n_measure))
+                scs.append(harmonic_scenario(c, e, n_transient=max(f.n_transient, 20), n_measure=cfg.n_measure,
+                                             initial=harmonic_start(cl, f, e)))
                 keys.append((fk, vk, j))
     res = cl.run(scs, threads=cfg.threads)
     curves: dict[tuple[str, str], dict[str, np.ndarray]] = {}

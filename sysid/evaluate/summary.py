@@ -140,8 +140,8 @@ def protocol_record(cfg: EvalConfig, cl: ClosedLoop, plant: Plant, frame_info: d
                      "accel_amplitude_m_s2": exc.amplitude, "frequency_ratio": exc.omega / cl.omega1,
                      "n_transient": cfg.n_transient, "n_transient_mr_const": cfg.n_transient_mr_const,
                      "n_measure": cfg.n_measure,
-                     "n_transient_bare_frame": next((f.n_transient for f in fam.values()
-                                                     if f.entry.cls is controllers.NoDamper), None)},
+                     "bare_frame_start": "periodic orbit" if any(f.periodic_start for f in fam.values())
+                     else None},
         "sweep": {"ratios": ratios.tolist(), "freq_hz": (ratios * cl.omega1 / (2 * np.pi)).tolist(),
                   "amplitude": "constant base acceleration", "accel_amplitude_m_s2": sweep_amplitude},
         "random": {"model": "Kanai-Tajimi filtered white noise", "omega_g_rad_s": 15.6, "zeta_g": 0.6,

@@ -69,18 +69,15 @@ def _check_plant(src: Path, first: str, plant: Any, frame_desc: dict[str, Any], 
     """Refuse (or, with ``--other-plant``, describe) a plant or frame other than the networks' own."""
     from sysid._io import read_json
     from sysid.artefacts import card_of
-    from sysid.control.frames import loop_mismatch
+    from sysid.control.frames import loop_hint, loop_mismatch
 
     card = read_json(src / "card.json") if (src / "card.json").is_file() else card_of(src / "inverse" / first)
     text = loop_mismatch(card, plant, frame_desc)
     if text is None:
         return None
-    trained_plant, trained_frame = card.get("plant"), card.get("frame")
     if not a.other_plant:
-        src_plant = (trained_plant or {}).get("source", "?")
         raise DataError(f"--damper {a.damper} --frame {a.frame or 'reference'}: not what {src} was loop-trained for: "
-                        f"{text}; pass --damper {src_plant} and its --frame {(trained_frame or {}).get('kind', '?')}, "
-                        "or --other-plant to tune them for this plant on purpose")
+                        f"{text}; pass {loop_hint(card)}, or --other-plant to tune them for this plant on purpose")
     return text
 
 
