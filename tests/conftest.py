@@ -34,15 +34,27 @@ def short_protocol():
         yield
 
 
+#: modules whose tests share a module-scoped fixture that takes seconds to build (an evaluation, a search study,
+#: a loop-training run): with pytest-xdist their tests run on one worker, so the fixture is built once (spread
+#: over both workers, each builds it, and a worker that comes back to the module after another builds it again:
+#: measured, about 60 s of the suite's work)
+SHARED_FIXTURE_MODULES = ("test_evaluate.py", "test_evaluate_tuned.py", "test_search.py", "test_loop_training.py")
+
+
 def pytest_collection_modifyitems(config, items):
     """With pytest-xdist (``-n 2 --dist loadgroup``, the README's test command) every test that reads the quick
-    main job's reports runs on one worker, so the session fixture :func:`quick_reports` is built once; those tests
-    go first, so that worker starts on the longest piece of work while the other takes the rest (scheduled last,
-    the group would run alone at the end)."""
+    main job's reports runs on one worker, so the session fixture :func:`quick_reports` is built once, and so do
+    the tests of each of :data:`SHARED_FIXTURE_MODULES`. xdist hands out these groups before the single tests
+    (largest group first), so a worker starts on the longest piece of work while the other takes the rest; the
+    quick-reports tests also go first in the item order (a run without xdist starts with them too)."""
     grouped = [it for it in items if "quick_reports" in getattr(it, "fixturenames", ())]
     for item in grouped:
         item.add_marker(pytest.mark.xdist_group("quick_reports"))
     ids = {id(it) for it in grouped}
+    for item in items:
+        name = item.path.name
+        if id(item) not in ids and name in SHARED_FIXTURE_MODULES:
+            item.add_marker(pytest.mark.xdist_group(name.removesuffix(".py")))
     items[:] = grouped + [it for it in items if id(it) not in ids]
 
 
