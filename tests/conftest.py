@@ -37,7 +37,7 @@ def short_protocol():
 #: modules whose tests share a module-scoped fixture that takes seconds to build (an evaluation, a search study,
 #: a loop-training run): with pytest-xdist their tests run on one worker, so the fixture is built once (spread
 #: over both workers, each builds it, and a worker that comes back to the module after another builds it again:
-#: measured, about 60 s of the suite's work)
+#: measured, about 55 s of the suite's work)
 SHARED_FIXTURE_MODULES = ("test_evaluate.py", "test_evaluate_tuned.py", "test_search.py", "test_loop_training.py")
 
 

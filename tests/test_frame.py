@@ -73,6 +73,22 @@ def test_missing_frame_file(tmp_path):
         resolve_frame(tmp_path / "nope.json", Plant.table1())
 
 
+def test_the_loop_refuses_a_frame_of_other_than_five_storeys(tmp_path):
+    """A frame file reads with any storey count, but the closed loop's measures are floors 1 and 5 (x1, x5, a1,
+    a5): every loop command (evaluate, nn-mrc, tune-loop, the pipeline with --data) goes through resolve_frame,
+    which refuses another count in one line that names the file and the fix; a given ShearFrame the same."""
+    three = {"masses": [6.0, 5.0, 4.0], "stiffnesses": [6340.0, 6340.0, 3000.0], "damping_ratio": 0.01}
+    path = _write(tmp_path, three)
+    assert frame_from_file(path).n == 3  # the file itself is valid
+    with pytest.raises(DataError, match=r"3 storeys; the closed loop measures floors 1 and 5 .* give 5 masses") as e:
+        resolve_frame(path, Plant.table1())
+    assert str(e.value).startswith(path) and "\n" not in str(e.value)
+    with pytest.raises(DataError, match="the frame given: 3 storeys"):
+        resolve_frame(frame_from_file(path), Plant.table1())
+    fr, info = resolve_frame(_write(tmp_path, GOOD), Plant.table1())
+    assert fr.n == 5 and info["kind"] == "file"
+
+
 @pytest.mark.e2e
 def test_cli_bad_frame_and_damper_are_one_line(tmp_path, capsys):
     """Checked before any network is loaded: one line on stderr, exit 2, nothing written (the frame through a

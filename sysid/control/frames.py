@@ -43,8 +43,8 @@ from sysid.control.excitation import Harmonic, paper_harmonic
 from sysid.control.plant import Plant, plant_mismatch, same_number
 from sysid.control.structure import ShearFrame, reference_frame
 
-__all__ = ["FRAME_KEYS", "frame_from_dict", "frame_from_file", "frame_mismatch", "harmonic_case", "loop_hint",
-           "loop_mismatch", "resolve_frame", "scaled_frame"]
+__all__ = ["FRAME_KEYS", "LOOP_STOREYS", "frame_from_dict", "frame_from_file", "frame_mismatch", "harmonic_case",
+           "loop_hint", "loop_mismatch", "resolve_frame", "scaled_frame"]
 
 #: keys of a frame file: name -> (required, what it is)
 FRAME_KEYS: dict[str, tuple[bool, str]] = {
@@ -171,15 +171,32 @@ def scaled_frame(plant: Plant) -> tuple[ShearFrame, dict[str, Any]]:
     return frame, info
 
 
+#: storeys of the closed loop's frame: its measures are floors 1 and 5 (x1, x5, a1, a5), the paper's frame
+LOOP_STOREYS = 5
+
+
 def resolve_frame(spec: str | os.PathLike | ShearFrame | None, plant: Plant) -> tuple[ShearFrame, dict[str, Any]]:
-    """The frame of ``--frame reference|scaled|FILE`` (or a :class:`ShearFrame`) and its description."""
+    """The frame of ``--frame reference|scaled|FILE`` (or a :class:`ShearFrame`) and its description.
+
+    Raises
+    ------
+    DataError
+        For a frame of other than :data:`LOOP_STOREYS` storeys (the loop's measures are those floors').
+    """
     if spec is None or str(spec) == "reference":
         return reference_frame(), {"kind": "reference", "rule": "the reference case, docs/method.md section 5"}
     if isinstance(spec, ShearFrame):
-        return spec, {"kind": "given", "rule": "a ShearFrame passed to evaluate()"}
-    if str(spec) == "scaled":
+        fr, info, where = spec, {"kind": "given", "rule": "a ShearFrame passed to evaluate()"}, "the frame given"
+    elif str(spec) == "scaled":
         return scaled_frame(plant)
-    return frame_from_file(spec), {"kind": "file", "path": str(spec), "rule": "read from a frame file"}
+    else:
+        fr, where = frame_from_file(spec), spec
+        info = {"kind": "file", "path": str(spec), "rule": "read from a frame file"}
+    if fr.n != LOOP_STOREYS:
+        raise DataError(f"{where}: {fr.n} storeys; the closed loop measures floors 1 and {LOOP_STOREYS} of a "
+                        f"{LOOP_STOREYS}-storey frame (x1, x5, a1, a5): give {LOOP_STOREYS} masses and "
+                        f"{LOOP_STOREYS} stiffnesses")
+    return fr, info
 
 
 def frame_mismatch(trained: dict[str, Any], frame: dict[str, Any]) -> str | None:

@@ -344,6 +344,11 @@ def _plan(a: argparse.Namespace) -> tuple[list[Stage], Path]:
     from sysid.networks.inverse import sample_rate
 
     train, val = records_from_args(DataOptions.from_args(a))  # checks every file and option now, before any stage runs
+    if a.frame not in ("reference", "scaled"):  # and a frame file (the scaled frame needs the fitted damper)
+        from sysid.control.frames import resolve_frame
+        from sysid.control.plant import Plant
+
+        resolve_frame(a.frame, Plant.table1())
     fs = sample_rate(list(train) + list(val))
     if fs is None:
         raise DataError("the records have different sample rates; the controller runs at one rate: resample them "
